@@ -1,0 +1,1 @@
+//! The DUET navigation agent: graph map, rollout, teacher, ObVLN curriculum and virtual nodes.

@@ -1,0 +1,1 @@
+//! Annotations (R2R, R2R-UNO block lists, PREVALENT), tokenizer, feature stores.

@@ -1,0 +1,1 @@
+//! Simulator-free discrete VLN environment: candidates, observations, obstructed episodes.

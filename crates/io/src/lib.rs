@@ -1,0 +1,178 @@
+//! Small I/O helpers every crate of obvln-rs shares.
+//!
+//! * [`atomic_write`]: write to a temporary file beside the target, fsync, rename — a crash or
+//!   an error never leaves a partial output file.
+//! * [`data_dir`]: the configurable data root (`VLN_DATA_DIR`).
+//! * [`progress_bar`]: the one indicatif style used for long work.
+
+use std::fs::{self, File};
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Environment variable naming the data root (connectivity/, R2R/, tokenizer/, ...).
+pub const DATA_DIR_ENV: &str = "VLN_DATA_DIR";
+
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("{path}: invalid JSON: {source}")]
+    Json {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+}
+
+impl IoError {
+    pub fn io(path: impl Into<PathBuf>, source: io::Error) -> Self {
+        IoError::Io { path: path.into(), source }
+    }
+}
+
+/// Writes `path` atomically: the content goes to `<path>.<pid>.tmp` in the same directory and is
+/// renamed over `path` only after `write` succeeded and the data reached the disk. On any error the
+/// temporary file is removed and `path` is untouched.
+pub fn atomic_write<F>(path: &Path, write: F) -> Result<(), IoError>
+where
+    F: FnOnce(&mut BufWriter<File>) -> io::Result<()>,
+{
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        fs::create_dir_all(parent).map_err(|e| IoError::io(parent, e))?;
+    }
+    let file_name = path
+        .file_name()
+        .ok_or_else(|| IoError::io(path, io::Error::new(io::ErrorKind::InvalidInput, "no file name")))?;
+    let mut tmp_name = file_name.to_os_string();
+    tmp_name.push(format!(".{}.tmp", std::process::id()));
+    let tmp = path.with_file_name(tmp_name);
+    let result = (|| {
+        let file = File::create(&tmp)?;
+        let mut w = BufWriter::new(file);
+        write(&mut w)?;
+        w.flush()?;
+        w.get_ref().sync_all()?;
+        Ok(())
+    })();
+    match result {
+        Ok(()) => fs::rename(&tmp, path).map_err(|e| {
+            let _ = fs::remove_file(&tmp);
+            IoError::io(path, e)
+        }),
+        Err(e) => {
+            let _ = fs::remove_file(&tmp);
+            Err(IoError::io(path, e))
+        }
+    }
+}
+
+/// Atomically writes `bytes` to `path`.
+pub fn atomic_write_bytes(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
+    atomic_write(path, |w| w.write_all(bytes))
+}
+
+/// Atomically writes `value` as JSON (pretty with `indent` spaces, or compact when `None`).
+pub fn atomic_write_json<T: serde::Serialize>(
+    path: &Path,
+    value: &T,
+    indent: Option<usize>,
+) -> Result<(), IoError> {
+    atomic_write(path, |w| {
+        match indent {
+            Some(n) => {
+                let ind = vec![b' '; n];
+                let fmt = serde_json::ser::PrettyFormatter::with_indent(&ind);
+                let mut ser = serde_json::Serializer::with_formatter(&mut *w, fmt);
+                value.serialize(&mut ser).map_err(io::Error::other)?;
+            }
+            None => serde_json::to_writer(&mut *w, value).map_err(io::Error::other)?,
+        }
+        Ok(())
+    })
+}
+
+/// Reads and parses a JSON file, naming the file in every error.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, IoError> {
+    let bytes = fs::read(path).map_err(|e| IoError::io(path, e))?;
+    serde_json::from_slice(&bytes).map_err(|source| IoError::Json { path: path.to_path_buf(), source })
+}
+
+/// The data root: `$VLN_DATA_DIR` if set, else `None`.
+pub fn data_dir() -> Option<PathBuf> {
+    std::env::var_os(DATA_DIR_ENV).filter(|v| !v.is_empty()).map(PathBuf::from)
+}
+
+/// The data root if it holds `connectivity/` and `R2R/`; tests that need real data call this and
+/// skip (printing why) when it returns `None`.
+pub fn real_data_dir() -> Option<PathBuf> {
+    let dir = data_dir()?;
+    (dir.join("connectivity").is_dir() && dir.join("R2R").is_dir()).then_some(dir)
+}
+
+/// For tests: the real data root, or prints a loud skip notice and returns `None`.
+pub fn real_data_or_skip(test: &str) -> Option<PathBuf> {
+    let dir = real_data_dir();
+    if dir.is_none() {
+        eprintln!(
+            "SKIPPED {test}: needs the real Matterport3D connectivity + R2R data; set {DATA_DIR_ENV} \
+             (e.g. VLN_DATA_DIR=../shared/data)"
+        );
+    }
+    dir
+}
+
+/// A progress bar in the project's style; hidden when `len` is tiny or stderr is not a terminal.
+pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{msg:>12} [{elapsed_precise}] {wide_bar} {pos}/{len} ({eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_write_replaces_file_and_leaves_no_temp() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("out.json");
+        atomic_write_json(&p, &vec![1, 2, 3], Some(4)).unwrap();
+        assert_eq!(fs::read_to_string(&p).unwrap(), "[\n    1,\n    2,\n    3\n]");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn failed_write_keeps_old_content_and_no_temp() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("out.txt");
+        atomic_write_bytes(&p, b"old").unwrap();
+        let err = atomic_write(&p, |w| {
+            w.write_all(b"partial")?;
+            Err(io::Error::other("boom"))
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("out.txt"), "{err}");
+        assert_eq!(fs::read_to_string(&p).unwrap(), "old");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn read_json_names_file_on_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bad.json");
+        fs::write(&p, "{not json").unwrap();
+        let err = read_json::<serde_json::Value>(&p).unwrap_err();
+        assert!(err.to_string().contains("bad.json"), "{err}");
+    }
+}

@@ -1,0 +1,1 @@
+//! VLN evaluation metrics: TL, NE, SR, OSR, SPL, nDTW, SDTW, CLS.

@@ -1,0 +1,1 @@
+//! Synthetic world generator: procedural buildings, object-based view features, templated instructions.

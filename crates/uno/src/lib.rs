@@ -1,0 +1,1 @@
+//! R2R-UNO obstructed path-set generation (Block-1/2/3).

@@ -1,0 +1,1 @@
+//! DUET (GlocalTextPathNavCMT) in burn.
