@@ -1,1 +1,3 @@
 //! Annotations (R2R, R2R-UNO block lists, PREVALENT), tokenizer, feature stores.
+
+pub mod features;

@@ -1,0 +1,9 @@
+# Environment for building/running with libtorch (burn-tch). Source it: `. .ci/env.sh`.
+# libtorch comes from PyPI's torch==2.9.0 wheel in a venv under $HOME/.cache/obvln (made by .ci/run).
+export OBVLN_CACHE="${OBVLN_CACHE:-$HOME/.cache/obvln}"
+export TORCH_VENV="${TORCH_VENV:-$OBVLN_CACHE/torch-venv}"
+export LIBTORCH="${LIBTORCH:-$TORCH_VENV/lib/python3.11/site-packages/torch}"
+export LD_LIBRARY_PATH="$LIBTORCH/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$OBVLN_CACHE/target}"
+# The feature set CI builds (one build: flex + libtorch + HDF5 import).
+export OBVLN_FEATURES="${OBVLN_FEATURES:-tch,hdf5}"
