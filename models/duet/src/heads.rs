@@ -1,0 +1,43 @@
+//! `ClsPrediction` (map_nav_src/models/vilmodel.py).
+
+use burn::module::Module;
+use burn::nn::{LayerNorm, Linear};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+
+use crate::DuetConfig;
+use crate::init;
+
+/// `nn.Sequential(Linear(in, D), ReLU, LayerNorm(D, 1e-12), Linear(D, 1))`;
+/// fields `l0`, `l2`, `l3` are the official `0`, `2`, `3`.
+#[derive(Module, Debug)]
+pub struct ClsNet {
+    pub l0: Linear,
+    pub l2: LayerNorm,
+    pub l3: Linear,
+}
+
+/// Scoring head.
+#[derive(Module, Debug)]
+pub struct ClsPrediction {
+    pub net: ClsNet,
+}
+
+impl ClsPrediction {
+    pub fn new(input_size: usize, c: &DuetConfig, device: &Device) -> Self {
+        let (d, std) = (c.hidden_size, c.initializer_range);
+        Self {
+            net: ClsNet {
+                l0: init::linear(input_size, d, std, device),
+                l2: init::layer_norm(d, 1e-12, device),
+                l3: init::linear(d, 1, std, device),
+            },
+        }
+    }
+
+    /// `[.., in]` → `[.., 1]`.
+    pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        let n = &self.net;
+        n.l3.forward(n.l2.forward(relu(n.l0.forward(x))))
+    }
+}

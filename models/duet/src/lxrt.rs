@@ -1,0 +1,88 @@
+//! `BertXAttention`, `GraphLXRTXLayer` (fine-tune form, visual stream only), `CrossmodalEncoder`.
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+
+use crate::DuetConfig;
+use crate::bert_layer::{BertAttention, BertIntermediate, BertOutput, BertSelfAttention, BertSelfOutput};
+
+/// Cross-attention (queries visual, keys/values text) + output block.
+#[derive(Module, Debug)]
+pub struct BertXAttention {
+    pub att: BertSelfAttention,
+    pub output: BertSelfOutput,
+}
+
+impl BertXAttention {
+    pub fn new(c: &DuetConfig, device: &Device) -> Self {
+        Self {
+            att: BertSelfAttention::new(c, device),
+            output: BertSelfOutput::new(c.hidden_size, c, device),
+        }
+    }
+
+    pub fn forward(&self, x: Tensor<3>, ctx: Tensor<3>, ctx_mask: Tensor<4>) -> Tensor<3> {
+        let o = self.att.forward(x.clone(), ctx, Some(ctx_mask));
+        self.output.forward(o, x)
+    }
+}
+
+/// `GraphLXRTXLayer.forward`: cross-attn → self-attn (mask + sprels) → FFN.
+#[derive(Module, Debug)]
+pub struct GraphLXRTXLayer {
+    pub visn_self_att: BertAttention,
+    pub visn_inter: BertIntermediate,
+    pub visn_output: BertOutput,
+    pub visual_attention: BertXAttention,
+}
+
+impl GraphLXRTXLayer {
+    pub fn new(c: &DuetConfig, device: &Device) -> Self {
+        Self {
+            visn_self_att: BertAttention::new(c, device),
+            visn_inter: BertIntermediate::new(c, device),
+            visn_output: BertSelfOutput::new(c.intermediate_size, c, device),
+            visual_attention: BertXAttention::new(c, device),
+        }
+    }
+
+    /// `visn_mask` already includes the graph sprels where used.
+    pub fn forward(&self, lang: Tensor<3>, lang_mask: Tensor<4>, visn: Tensor<3>, visn_mask: Tensor<4>) -> Tensor<3> {
+        let v1 = self.visual_attention.forward(visn, lang, lang_mask);
+        let v2 = self.visn_self_att.forward(v1, Some(visn_mask));
+        self.visn_output.forward(self.visn_inter.forward(v2.clone()), v2)
+    }
+}
+
+/// `CrossmodalEncoder`.
+#[derive(Module, Debug)]
+pub struct CrossmodalEncoder {
+    pub x_layers: Vec<GraphLXRTXLayer>,
+}
+
+impl CrossmodalEncoder {
+    pub fn new(c: &DuetConfig, device: &Device) -> Self {
+        Self {
+            x_layers: (0..c.num_x_layers).map(|_| GraphLXRTXLayer::new(c, device)).collect(),
+        }
+    }
+
+    /// Masks are the extended additive masks; `graph_sprels` `[B, 1, L, L]` is added to the visual mask.
+    pub fn forward(
+        &self,
+        txt_embeds: Tensor<3>,
+        ext_txt_masks: Tensor<4>,
+        mut img_embeds: Tensor<3>,
+        ext_img_masks: Tensor<4>,
+        graph_sprels: Option<Tensor<4>>,
+    ) -> Tensor<3> {
+        let visn_mask = match graph_sprels {
+            Some(s) => ext_img_masks + s,
+            None => ext_img_masks,
+        };
+        for l in &self.x_layers {
+            img_embeds = l.forward(txt_embeds.clone(), ext_txt_masks.clone(), img_embeds, visn_mask.clone());
+        }
+        img_embeds
+    }
+}

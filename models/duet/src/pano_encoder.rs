@@ -1,0 +1,121 @@
+//! DETR-style pre-norm `TransformerEncoder` of the panorama (map_nav_src/models/transformer.py),
+//! with `torch.nn.MultiheadAttention` parameters kept packed (`in_proj_weight`, `in_proj_bias`).
+
+use burn::module::{Module, Param};
+use burn::nn::{Dropout, LayerNorm, Linear};
+use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::{Bool, Device, Tensor};
+
+use crate::DuetConfig;
+use crate::init;
+
+/// Epsilon of `norm1`/`norm2` (`nn.LayerNorm` default).
+pub const PANO_LAYER_EPS: f64 = 1e-5;
+
+/// `torch.nn.MultiheadAttention` (batch-first here; PyTorch layout `in_proj_weight` `[3D, D]`).
+#[derive(Module, Debug)]
+pub struct MultiheadAttention {
+    /// Rows 0..D = Wq, D..2D = Wk, 2D..3D = Wv (PyTorch layout, `[out, in]`).
+    pub in_proj_weight: Param<Tensor<2>>,
+    pub in_proj_bias: Param<Tensor<1>>,
+    pub out_proj: Linear,
+    pub dropout: Dropout,
+    pub num_heads: usize,
+}
+
+impl MultiheadAttention {
+    pub fn new(c: &DuetConfig, device: &Device) -> Self {
+        let d = c.hidden_size;
+        Self {
+            in_proj_weight: Param::from_tensor(init::xavier_uniform(3 * d, d, device)),
+            in_proj_bias: Param::from_tensor(Tensor::zeros([3 * d], device)),
+            out_proj: init::linear(d, d, c.initializer_range, device),
+            dropout: init::dropout(c.attention_probs_dropout_prob),
+            num_heads: c.num_attention_heads,
+        }
+    }
+
+    /// Self-attention; `key_padding_mask` true = padded key (score −inf), as
+    /// `F.multi_head_attention_forward` (q scaled by 1/√head_dim before QKᵀ).
+    pub fn forward(&self, x: Tensor<3>, key_padding_mask: Option<Tensor<2, Bool>>) -> Tensor<3> {
+        let [b, l, d] = x.dims();
+        let h = self.num_heads;
+        let hd = d / h;
+        let w = self.in_proj_weight.val();
+        let bias = self.in_proj_bias.val();
+        let proj = x.matmul(w.transpose().unsqueeze_dim::<3>(0)) + bias.unsqueeze_dims::<3>(&[0, 1]);
+        let split = |i: usize| proj.clone().narrow(2, i * d, d).reshape([b, l, h, hd]).swap_dims(1, 2);
+        let q = split(0).mul_scalar(1.0 / (hd as f64).sqrt());
+        let k = split(1);
+        let v = split(2);
+        let mut scores = q.matmul(k.swap_dims(2, 3));
+        if let Some(m) = key_padding_mask {
+            let m4 = m.unsqueeze_dims::<4>(&[1, 2]).expand([b, h, l, l]);
+            scores = scores.mask_fill(m4, f32::NEG_INFINITY);
+        }
+        let probs = self.dropout.forward(softmax(scores, 3));
+        let ctx = probs.matmul(v).swap_dims(1, 2).reshape([b, l, d]);
+        self.out_proj.forward(ctx)
+    }
+}
+
+/// `TransformerEncoderLayer` with `normalize_before = true`.
+#[derive(Module, Debug)]
+pub struct TransformerEncoderLayer {
+    pub self_attn: MultiheadAttention,
+    pub linear1: Linear,
+    pub linear2: Linear,
+    pub norm1: LayerNorm,
+    pub norm2: LayerNorm,
+    pub dropout: Dropout,
+    pub dropout1: Dropout,
+    pub dropout2: Dropout,
+}
+
+impl TransformerEncoderLayer {
+    pub fn new(c: &DuetConfig, device: &Device) -> Self {
+        let (d, std) = (c.hidden_size, c.initializer_range);
+        Self {
+            self_attn: MultiheadAttention::new(c, device),
+            linear1: init::linear(d, c.intermediate_size, std, device),
+            linear2: init::linear(c.intermediate_size, d, std, device),
+            norm1: init::layer_norm(d, PANO_LAYER_EPS, device),
+            norm2: init::layer_norm(d, PANO_LAYER_EPS, device),
+            dropout: init::dropout(c.hidden_dropout_prob),
+            dropout1: init::dropout(c.hidden_dropout_prob),
+            dropout2: init::dropout(c.hidden_dropout_prob),
+        }
+    }
+
+    /// `forward_pre`.
+    pub fn forward(&self, x: Tensor<3>, key_padding_mask: Option<Tensor<2, Bool>>) -> Tensor<3> {
+        let a = self.self_attn.forward(self.norm1.forward(x.clone()), key_padding_mask);
+        let x = x + self.dropout1.forward(a);
+        let f = self.linear1.forward(self.norm2.forward(x.clone()));
+        let f = self.linear2.forward(self.dropout.forward(gelu(f)));
+        x + self.dropout2.forward(f)
+    }
+}
+
+/// `TransformerEncoder(layers, norm = LN(eps 1e-12), batch_first)`.
+#[derive(Module, Debug)]
+pub struct TransformerEncoder {
+    pub layers: Vec<TransformerEncoderLayer>,
+    pub norm: LayerNorm,
+}
+
+impl TransformerEncoder {
+    pub fn new(c: &DuetConfig, device: &Device) -> Self {
+        Self {
+            layers: (0..c.num_pano_layers).map(|_| TransformerEncoderLayer::new(c, device)).collect(),
+            norm: init::layer_norm(c.hidden_size, 1e-12, device),
+        }
+    }
+
+    pub fn forward(&self, mut x: Tensor<3>, key_padding_mask: Option<Tensor<2, Bool>>) -> Tensor<3> {
+        for l in &self.layers {
+            x = l.forward(x, key_padding_mask.clone());
+        }
+        self.norm.forward(x)
+    }
+}

@@ -1,0 +1,167 @@
+//! Official key set, export layout and load → export → reload round trips.
+
+use std::collections::BTreeMap;
+
+use burn::tensor::Device;
+use obvln_duet::parity::{HostTensor, read_safetensors};
+use obvln_duet::{DuetConfig, GlocalTextPathNavCMT, test_devices};
+
+fn official_keys() -> Vec<(String, Vec<usize>)> {
+    include_str!("data/duet_state_dict.txt")
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let (k, s) = l.split_once(' ').expect("key shape");
+            let dims = s
+                .trim()
+                .trim_start_matches('[')
+                .trim_end_matches(']')
+                .split(',')
+                .filter(|x| !x.is_empty())
+                .map(|x| x.parse().expect("dim"))
+                .collect();
+            (k.to_string(), dims)
+        })
+        .collect()
+}
+
+fn export_map(model: &GlocalTextPathNavCMT, dir: &std::path::Path, name: &str) -> BTreeMap<String, HostTensor> {
+    let p = dir.join(name);
+    model.export_official(&p).expect("export");
+    read_safetensors(&p).expect("read export")
+}
+
+#[test]
+fn base_export_has_exactly_the_official_keys_and_shapes() {
+    let device = Device::flex();
+    device.seed(1);
+    let model = DuetConfig::base().init(&device);
+    let bytes = model.export_official_bytes().expect("export");
+    let st = safetensors::SafeTensors::deserialize(&bytes).expect("parse");
+    let ours: BTreeMap<String, Vec<usize>> = st
+        .tensors()
+        .into_iter()
+        .map(|(k, v)| (k, v.shape().to_vec()))
+        .collect();
+    let official: BTreeMap<String, Vec<usize>> = official_keys().into_iter().collect();
+    assert_eq!(official.len(), 423);
+    let missing: Vec<_> = official.keys().filter(|k| !ours.contains_key(*k)).collect();
+    let extra: Vec<_> = ours.keys().filter(|k| !official.contains_key(*k)).collect();
+    assert!(missing.is_empty() && extra.is_empty(), "missing {missing:?}\nextra {extra:?}");
+    for (k, s) in &official {
+        assert_eq!(&ours[k], s, "shape of {k}");
+    }
+    let n: usize = ours.values().map(|s| s.iter().product::<usize>()).sum();
+    assert_eq!(n, 180_489_221);
+}
+
+#[test]
+fn export_uses_pytorch_layouts_and_spec_init() {
+    let device = Device::flex();
+    device.seed(7);
+    let c = DuetConfig::tiny();
+    let model = c.init(&device);
+    let dir = tempfile::tempdir().unwrap();
+    let m = export_map(&model, dir.path(), "w.safetensors");
+    // Linear weights [out, in]; our burn weight is [in, out].
+    let HostTensor::Float { shape, data } = &m["img_embeddings.img_linear.weight"] else { panic!() };
+    assert_eq!(shape, &vec![c.hidden_size, c.image_feat_size]);
+    let ours: Vec<f32> = model.img_embeddings.img_linear.weight.val().into_data().iter::<f32>().collect();
+    // ours[i * out + o] == exported[o * in + i]
+    let (din, dout) = (c.image_feat_size, c.hidden_size);
+    for i in [0, 3, din - 1] {
+        for o in [0, 5, dout - 1] {
+            assert_eq!(ours[i * dout + o], data[o * din + i]);
+        }
+    }
+    // LN 1/0, padding row of word embeddings zero, in_proj Xavier bound, linear std ≈ 0.02.
+    let HostTensor::Float { data: ln, .. } = &m["embeddings.LayerNorm.weight"] else { panic!() };
+    assert!(ln.iter().all(|&x| x == 1.0));
+    let HostTensor::Float { data: we, .. } = &m["embeddings.word_embeddings.weight"] else { panic!() };
+    assert!(we[..c.hidden_size].iter().all(|&x| x == 0.0));
+    let HostTensor::Float { shape, data: ip } = &m["img_embeddings.pano_encoder.layers.0.self_attn.in_proj_weight"]
+    else {
+        panic!()
+    };
+    assert_eq!(shape, &vec![3 * c.hidden_size, c.hidden_size]);
+    let bound = (6.0f32 / (4 * c.hidden_size) as f32).sqrt();
+    assert!(ip.iter().all(|x| x.abs() <= bound));
+    assert!(ip.iter().any(|x| x.abs() > 0.8 * bound));
+    let HostTensor::Float { data: w, .. } = &m["lang_encoder.layer.0.intermediate.dense.weight"] else { panic!() };
+    let std = (w.iter().map(|x| (*x as f64).powi(2)).sum::<f64>() / w.len() as f64).sqrt();
+    assert!((std - 0.02).abs() < 0.002, "std {std}");
+    let HostTensor::Float { data: bias, .. } = &m["lang_encoder.layer.0.intermediate.dense.bias"] else { panic!() };
+    assert!(bias.iter().all(|&x| x == 0.0));
+}
+
+#[test]
+fn load_export_reload_round_trip_is_bit_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, device) in test_devices() {
+        device.seed(11);
+        let c = DuetConfig::tiny();
+        let a = c.init(&device);
+        let first = dir.path().join(format!("{name}-a.safetensors"));
+        a.export_official(&first).unwrap();
+        device.seed(12);
+        let mut b = c.init(&device);
+        let report = b.load_official(&first).unwrap();
+        assert!(report.missing.is_empty(), "{name}: missing {:?}", report.missing);
+        assert!(report.unused.is_empty(), "{name}: unused {:?}", report.unused);
+        let second = dir.path().join(format!("{name}-b.safetensors"));
+        b.export_official(&second).unwrap();
+        let (ra, rb) = (read_safetensors(&first).unwrap(), read_safetensors(&second).unwrap());
+        assert_eq!(ra, rb, "{name}");
+        assert_eq!(report.loaded.len(), ra.len());
+    }
+}
+
+#[test]
+fn partial_file_reports_missing_and_unused_keys() {
+    let device = Device::flex();
+    device.seed(3);
+    let c = DuetConfig::tiny();
+    let model = c.init(&device);
+    let dir = tempfile::tempdir().unwrap();
+    let full = export_map(&model, dir.path(), "full.safetensors");
+    // Drop the heads, add a pretraining-only tensor.
+    let mut kept: BTreeMap<String, (Vec<usize>, Vec<f32>)> = full
+        .into_iter()
+        .filter(|(k, _)| !k.starts_with("local_sap_head."))
+        .map(|(k, v)| match v {
+            HostTensor::Float { shape, data } => (k, (shape, data)),
+            HostTensor::Int { .. } => panic!(),
+        })
+        .collect();
+    kept.insert("mlm_head.predictions.bias".into(), (vec![3], vec![0.0; 3]));
+    let p = dir.path().join("partial.safetensors");
+    std::fs::write(&p, obvln_duet::parity::safetensors_bytes(&kept).unwrap()).unwrap();
+    let mut fresh = c.init(&device);
+    let r = fresh.load_official(&p).unwrap();
+    let mut missing = r.missing.clone();
+    missing.sort();
+    assert_eq!(
+        missing,
+        vec![
+            "local_sap_head.net.0.bias",
+            "local_sap_head.net.0.weight",
+            "local_sap_head.net.2.bias",
+            "local_sap_head.net.2.weight",
+            "local_sap_head.net.3.bias",
+            "local_sap_head.net.3.weight"
+        ]
+    );
+    assert_eq!(r.unused, vec!["mlm_head.predictions.bias".to_string()]);
+}
+
+#[test]
+fn shape_mismatch_is_an_error() {
+    let device = Device::flex();
+    let model = DuetConfig::tiny().init(&device);
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("w.safetensors");
+    model.export_official(&p).unwrap();
+    let mut other = DuetConfig::tiny().with_intermediate_size(96).init(&device);
+    let err = other.load_official(&p).unwrap_err().to_string();
+    assert!(err.contains("intermediate"), "{err}");
+}
