@@ -1,0 +1,227 @@
+//! Observations: plain data, model-agnostic (duet.md §4.2–4.3, §7.5–7.6).
+
+use obvln_data::features::{NUM_VIEWS, ViewFeatures};
+
+use crate::angles::{
+    angle_feature, duet_view_angles, hamt_view_angles, view_elevation, view_heading,
+};
+
+/// A navigable neighbour as the agent sees it from the current view.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CandidateObs {
+    /// Neighbour viewpoint id.
+    pub viewpoint: String,
+    /// Its index in the scan's connectivity array.
+    pub viewpoint_index: usize,
+    /// Best view `pointId` (0..35).
+    pub point_id: usize,
+    /// DUET heading / elevation relative to the agent's current view (`make_candidate`).
+    pub heading: f64,
+    pub elevation: f64,
+    /// Absolute (`normalized_`) heading / elevation of the neighbour.
+    pub normalized_heading: f64,
+    pub normalized_elevation: f64,
+    /// `angle_feature(heading, elevation)` (DUET: both relative).
+    pub angle: [f32; 4],
+    /// HAMT's variant: heading relative, elevation absolute.
+    pub hamt_angle: [f32; 4],
+    /// Float32 position of the neighbour (MatterSim `loc.x, loc.y, loc.z`).
+    pub position: [f32; 3],
+    /// MatterSim `rel_distance` (metres).
+    pub distance: f64,
+    /// Angular distance to the centre of view `point_id` (DUET candidate `distance`).
+    pub angle_distance: f64,
+    /// Index in view `point_id`'s navigable list (MatterSim `idx`).
+    pub idx: usize,
+}
+
+/// A blocked neighbour, observed as a virtual ("seen") node (duet.md §7.5).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeenNode {
+    /// `"seen_node_{current}_{idx}"`.
+    pub id: String,
+    /// The real (blocked) neighbour.
+    pub real_viewpoint: String,
+    pub real_index: usize,
+    /// View with the smallest angular distance to the neighbour.
+    pub point_id: usize,
+    /// The VIEW CENTRE angles relative to the agent's current view.
+    pub heading: f64,
+    pub elevation: f64,
+    /// The absolute view centre angles (`normalized_heading/elevation`).
+    pub normalized_heading: f64,
+    pub normalized_elevation: f64,
+    /// `angle_feature(heading, elevation)`.
+    pub angle: [f32; 4],
+    /// Estimated position 3 m from the current node along the view centre (formula per
+    /// [`crate::Fidelity`] and train/eval env).
+    pub position: [f64; 3],
+    /// The real neighbour's float32 position.
+    pub real_position: [f32; 3],
+    /// Index in view `point_id`'s navigable list.
+    pub idx: usize,
+}
+
+/// One panorama token (duet.md §4.3, §7.6).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PanoToken {
+    /// View whose feature the token carries.
+    pub view: usize,
+    /// 4 angle dims (candidate / seen-node / view angle).
+    pub angle: [f32; 4],
+    /// 1 = candidate or seen node, 0 = plain view.
+    pub nav_type: u8,
+}
+
+impl PanoToken {
+    /// DUET `loc_fts`: `[4 angle dims, 1, 1, 1]`.
+    pub fn loc_fts(&self) -> [f32; 7] {
+        let a = self.angle;
+        [a[0], a[1], a[2], a[3], 1.0, 1.0, 1.0]
+    }
+}
+
+/// What the agent observes at one step.
+#[derive(Debug, Clone)]
+pub struct Observation {
+    pub scan: String,
+    pub viewpoint: String,
+    pub viewpoint_index: usize,
+    /// Current discrete view (0..35).
+    pub view_index: usize,
+    /// Snapped state angles: `(vi % 12)·30°`, `(vi / 12 − 1)·30°`.
+    pub heading: f64,
+    pub elevation: f64,
+    /// Float32 position of the current viewpoint.
+    pub position: [f32; 3],
+    /// 36 × `feature_dim` view features (the inpainted set where it applies).
+    pub features: ViewFeatures,
+    pub feature_dim: usize,
+    /// Whether `features` is the inpainted panorama (false also when the inpainted key was missing).
+    pub inpainted: bool,
+    /// DUET view angle features relative to the current view.
+    pub view_angles: [[f32; 4]; 36],
+    /// Candidates in candidate (first-sighting) order; blocked neighbours removed.
+    pub candidates: Vec<CandidateObs>,
+    /// Blocked neighbours as virtual nodes (empty unless the env emits seen nodes).
+    pub seen_nodes: Vec<SeenNode>,
+    /// Shortest distance to the episode's R2R goal (`endpoint`) on the current graph
+    /// (`f64::INFINITY` if unreachable).
+    pub distance_to_goal: f64,
+}
+
+impl Observation {
+    /// Feature of view `ix` (`feature_dim` floats).
+    pub fn view_feature(&self, ix: usize) -> &[f32] {
+        &self.features[ix * self.feature_dim..(ix + 1) * self.feature_dim]
+    }
+
+    /// HAMT's view angle features (heading relative, elevation absolute).
+    pub fn hamt_view_angles(&self) -> [[f32; 4]; 36] {
+        hamt_view_angles(self.view_index)
+    }
+
+    /// DUET `_panorama_feature_variable` (ObVLN: seen nodes after the candidates): candidates in
+    /// order (nav type 1), seen nodes (nav type 1), then every view not used by either, ascending.
+    pub fn panorama_tokens(&self) -> Vec<PanoToken> {
+        let mut used = [false; NUM_VIEWS];
+        let mut out = Vec::with_capacity(NUM_VIEWS + self.candidates.len() + self.seen_nodes.len());
+        for c in &self.candidates {
+            used[c.point_id] = true;
+            out.push(PanoToken {
+                view: c.point_id,
+                angle: c.angle,
+                nav_type: 1,
+            });
+        }
+        for s in &self.seen_nodes {
+            used[s.point_id] = true;
+            out.push(PanoToken {
+                view: s.point_id,
+                angle: s.angle,
+                nav_type: 1,
+            });
+        }
+        for (ix, a) in self.view_angles.iter().enumerate() {
+            if !used[ix] {
+                out.push(PanoToken {
+                    view: ix,
+                    angle: *a,
+                    nav_type: 0,
+                });
+            }
+        }
+        out
+    }
+}
+
+/// DUET view angle features of a state (re-exported for agents that build their own tokens).
+pub fn view_angle_table(view_index: usize) -> [[f32; 4]; 36] {
+    duet_view_angles(view_index)
+}
+
+/// Angle feature of a view centre relative to `base` (seen-node angle).
+pub fn view_centre_angle(ix: usize, base: usize) -> (f64, f64, [f32; 4]) {
+    let h = view_heading(ix) - view_heading(base);
+    let e = view_elevation(ix) - view_elevation(base);
+    (h, e, angle_feature(h, e))
+}
+
+/// A padded batch of panorama tokens (row-major, zero padding, nav type 0 on padding).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PanoramaBatch {
+    pub batch: usize,
+    /// Longest token list in the batch.
+    pub max_len: usize,
+    pub feature_dim: usize,
+    /// batch × max_len × feature_dim
+    pub img_fts: Vec<f32>,
+    /// batch × max_len × 7
+    pub loc_fts: Vec<f32>,
+    /// batch × max_len
+    pub nav_types: Vec<u8>,
+    /// Number of real tokens per item (`view_lens`).
+    pub lens: Vec<usize>,
+    /// Candidate viewpoint ids per item (`cand_vpids`).
+    pub cand_vpids: Vec<Vec<String>>,
+    /// Seen-node ids per item (`seen_vpids`).
+    pub seen_vpids: Vec<Vec<String>>,
+}
+
+impl PanoramaBatch {
+    /// Builds the padded batch of [`Observation::panorama_tokens`].
+    pub fn from_observations(obs: &[Observation]) -> Self {
+        let tokens: Vec<Vec<PanoToken>> = obs.iter().map(Observation::panorama_tokens).collect();
+        let max_len = tokens.iter().map(Vec::len).max().unwrap_or(0);
+        let dim = obs.first().map(|o| o.feature_dim).unwrap_or(0);
+        let b = obs.len();
+        let mut img = vec![0f32; b * max_len * dim];
+        let mut loc = vec![0f32; b * max_len * 7];
+        let mut nav = vec![0u8; b * max_len];
+        for (i, (o, toks)) in obs.iter().zip(&tokens).enumerate() {
+            for (t, tok) in toks.iter().enumerate() {
+                let r = i * max_len + t;
+                img[r * dim..(r + 1) * dim].copy_from_slice(&o.view_feature(tok.view)[..dim]);
+                loc[r * 7..(r + 1) * 7].copy_from_slice(&tok.loc_fts());
+                nav[r] = tok.nav_type;
+            }
+        }
+        Self {
+            batch: b,
+            max_len,
+            feature_dim: dim,
+            img_fts: img,
+            loc_fts: loc,
+            nav_types: nav,
+            lens: tokens.iter().map(Vec::len).collect(),
+            cand_vpids: obs
+                .iter()
+                .map(|o| o.candidates.iter().map(|c| c.viewpoint.clone()).collect())
+                .collect(),
+            seen_vpids: obs
+                .iter()
+                .map(|o| o.seen_nodes.iter().map(|s| s.id.clone()).collect())
+                .collect(),
+        }
+    }
+}
