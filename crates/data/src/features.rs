@@ -17,7 +17,12 @@ pub enum FeatureError {
     #[error("{file}: no features for key {key:?}")]
     MissingKey { file: String, key: String },
     #[error("{file}: key {key:?} has shape {found:?}, expected {expected:?}")]
-    BadShape { file: String, key: String, found: Vec<usize>, expected: Vec<usize> },
+    BadShape {
+        file: String,
+        key: String,
+        found: Vec<usize>,
+        expected: Vec<usize>,
+    },
     #[error("{file}: {problem}")]
     Invalid { file: String, problem: String },
     #[error(transparent)]
@@ -55,3 +60,41 @@ pub trait InpaintStore: Send + Sync {
         other: &str,
     ) -> Result<Option<ViewFeatures>, FeatureError>;
 }
+
+impl<T: FeatureStore + ?Sized> FeatureStore for Arc<T> {
+    fn dim(&self) -> usize {
+        (**self).dim()
+    }
+    fn views(&self, scan: &str, viewpoint: &str) -> Result<ViewFeatures, FeatureError> {
+        (**self).views(scan, viewpoint)
+    }
+}
+
+impl<T: InpaintStore + ?Sized> InpaintStore for Arc<T> {
+    fn dim(&self) -> usize {
+        (**self).dim()
+    }
+    fn inpainted(
+        &self,
+        scan: &str,
+        path_id: &str,
+        here: &str,
+        other: &str,
+    ) -> Result<Option<ViewFeatures>, FeatureError> {
+        (**self).inpainted(scan, path_id, here, other)
+    }
+}
+
+#[cfg(feature = "hdf5")]
+pub mod hdf5_import;
+mod memory;
+mod safetensors_store;
+
+pub use memory::MemoryFeatureStore;
+pub use safetensors_store::{
+    FORMAT, FeatureKind, FeatureWriter, SafetensorsFeatureStore, write_features,
+    write_features_with,
+};
+
+#[cfg(test)]
+mod tests;

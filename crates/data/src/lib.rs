@@ -1,3 +1,5 @@
 //! Annotations (R2R, R2R-UNO block lists, PREVALENT), tokenizer, feature stores.
 
+pub mod annotations;
 pub mod features;
+pub mod tokenizer;

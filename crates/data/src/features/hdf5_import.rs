@@ -1,0 +1,266 @@
+//! Import of the official HDF5 feature releases into the native safetensors store (feature
+//! `hdf5`): `pth_vit_base_patch16_224_imagenet.hdf5` (key `"{scan}_{vp}"`, (36, 768 + 1000)
+//! float64: ViT [CLS] feature ‖ ImageNet logits) and `inpaint_features.hdf5`
+//! (key `"{scan}_{path_id}_{vpA}_{vpB}"`, (36, 768) float64). Like DUET's
+//! `get_scanvp_feature` (`f[key][...].astype(np.float32)[:, :image_feat_size]`), the first `dim`
+//! columns are kept, cast to f32.
+
+use std::collections::{BTreeSet, HashSet};
+use std::path::Path;
+
+use super::{FeatureError, FeatureKind, NUM_VIEWS, write_features_with};
+
+/// What to import.
+#[derive(Debug, Clone)]
+pub struct ImportOptions {
+    /// Columns kept per view (768 for the ViT-B/16 features).
+    pub dim: usize,
+    pub kind: FeatureKind,
+    /// Keys that must be present (e.g. every included viewpoint); any missing one is an error.
+    pub expected_keys: Option<Vec<String>>,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+impl Default for ImportOptions {
+    fn default() -> Self {
+        ImportOptions {
+            dim: 768,
+            kind: FeatureKind::Views,
+            expected_keys: None,
+            progress: true,
+        }
+    }
+}
+
+/// Summary of an import.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ImportReport {
+    pub keys: usize,
+    /// Distinct column counts found in the source (e.g. {1768}).
+    pub source_widths: BTreeSet<usize>,
+    pub dim: usize,
+}
+
+/// Converts the HDF5 file `src` to a safetensors feature file `out` (written atomically; nothing is
+/// left behind on error). Every top-level dataset must be (36, ≥ dim).
+pub fn import_hdf5(
+    src: &Path,
+    out: &Path,
+    opts: &ImportOptions,
+) -> Result<ImportReport, FeatureError> {
+    let file_name = src.display().to_string();
+    let h5 = |key: Option<&str>, e: hdf5::Error| FeatureError::Invalid {
+        file: file_name.clone(),
+        problem: match key {
+            Some(k) => format!("key {k:?}: {e}"),
+            None => e.to_string(),
+        },
+    };
+    if opts.dim == 0 {
+        return Err(FeatureError::Invalid {
+            file: file_name,
+            problem: "dim must be positive".into(),
+        });
+    }
+    let file = hdf5::File::open(src).map_err(|e| h5(None, e))?;
+    let mut keys = file.member_names().map_err(|e| h5(None, e))?;
+    keys.sort();
+
+    // Pass 1: shapes only.
+    let mut source_widths = BTreeSet::new();
+    for key in &keys {
+        let ds = file.dataset(key).map_err(|e| h5(Some(key), e))?;
+        let shape = ds.shape();
+        if shape.len() != 2 || shape[0] != NUM_VIEWS || shape[1] < opts.dim {
+            return Err(FeatureError::BadShape {
+                file: file_name,
+                key: key.clone(),
+                found: shape,
+                expected: vec![NUM_VIEWS, opts.dim],
+            });
+        }
+        source_widths.insert(shape[1]);
+    }
+    if let Some(expected) = &opts.expected_keys {
+        let have: HashSet<&str> = keys.iter().map(String::as_str).collect();
+        let missing: Vec<&String> = expected
+            .iter()
+            .filter(|k| !have.contains(k.as_str()))
+            .collect();
+        if let Some(first) = missing.first() {
+            return Err(FeatureError::MissingKey {
+                file: file_name,
+                key: if missing.len() > 1 {
+                    format!(
+                        "{first} (and {} more of {} expected)",
+                        missing.len() - 1,
+                        expected.len()
+                    )
+                } else {
+                    first.to_string()
+                },
+            });
+        }
+    }
+
+    // Pass 2: stream the data.
+    let pb = if opts.progress {
+        obvln_io::progress_bar(keys.len() as u64, "features")
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let dim = opts.dim;
+    write_features_with(out, dim, opts.kind, &keys, |_, key, buf| {
+        let ds = file.dataset(key).map_err(|e| h5(Some(key), e))?;
+        let width = ds.shape()[1];
+        let raw: Vec<f64> = ds.read_raw::<f64>().map_err(|e| h5(Some(key), e))?;
+        if raw.len() != NUM_VIEWS * width {
+            return Err(FeatureError::BadShape {
+                file: src.display().to_string(),
+                key: key.to_string(),
+                found: vec![raw.len()],
+                expected: vec![NUM_VIEWS * width],
+            });
+        }
+        for (row, dst) in raw.chunks_exact(width).zip(buf.chunks_exact_mut(dim)) {
+            for (d, s) in dst.iter_mut().zip(row) {
+                *d = *s as f32;
+            }
+        }
+        pb.inc(1);
+        Ok(())
+    })?;
+    pb.finish_and_clear();
+    tracing::info!(keys = keys.len(), dim, out = %out.display(), "imported {}", src.display());
+    Ok(ImportReport {
+        keys: keys.len(),
+        source_widths,
+        dim,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::{FeatureStore, InpaintStore, SafetensorsFeatureStore};
+
+    /// Value of (key index k, view v, column c) in the test files.
+    fn val(k: usize, v: usize, c: usize) -> f64 {
+        k as f64 * 1000.0 + v as f64 + c as f64 * 0.001 + 1.0 / 3.0
+    }
+
+    fn write_h5(path: &Path, datasets: &[(&str, usize, usize)]) {
+        let f = hdf5::File::create(path).unwrap();
+        for (k, (name, rows, cols)) in datasets.iter().enumerate() {
+            let data: Vec<f64> = (0..rows * cols)
+                .map(|i| val(k, i / cols, i % cols))
+                .collect();
+            let arr = ndarray::Array2::from_shape_vec((*rows, *cols), data).unwrap();
+            f.new_dataset_builder()
+                .deflate(4)
+                .with_data(&arr)
+                .create(*name)
+                .unwrap();
+        }
+    }
+
+    #[test]
+    fn imports_views_keeping_first_dim_columns_as_f32() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = dir.path().join("vit.hdf5");
+        // Two panoramas, 36 × (8 + 5) like the 768 + 1000 layout.
+        write_h5(&src, &[("scanA_vp1", 36, 13), ("scanA_vp0", 36, 13)]);
+        let out = dir.path().join("views.safetensors");
+        let opts = ImportOptions {
+            dim: 8,
+            progress: false,
+            ..Default::default()
+        };
+        let rep = import_hdf5(&src, &out, &opts).unwrap();
+        assert_eq!(rep.keys, 2);
+        assert_eq!(rep.source_widths, BTreeSet::from([13]));
+        let store = SafetensorsFeatureStore::open(&out).unwrap();
+        assert_eq!(FeatureStore::dim(&store), 8);
+        assert_eq!(store.kind(), Some(FeatureKind::Views));
+        let v = store.views("scanA", "vp1").unwrap();
+        assert_eq!(v.len(), 36 * 8);
+        // dataset index 0 is scanA_vp1 (creation order), view 5, column 7
+        assert_eq!(v[5 * 8 + 7], val(0, 5, 7) as f32);
+        let w = store.views("scanA", "vp0").unwrap();
+        assert_eq!(w[35 * 8], val(1, 35, 0) as f32);
+        let e = store.views("scanA", "vp2").unwrap_err();
+        assert!(
+            e.to_string().contains("scanA_vp2") && e.to_string().contains("views.safetensors"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn imports_inpaint_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = dir.path().join("inpaint_features.hdf5");
+        write_h5(&src, &[("S_12_a_b", 36, 6)]);
+        let out = dir.path().join("inpaint.safetensors");
+        let opts = ImportOptions {
+            dim: 6,
+            kind: FeatureKind::Inpaint,
+            progress: false,
+            ..Default::default()
+        };
+        import_hdf5(&src, &out, &opts).unwrap();
+        let store = SafetensorsFeatureStore::open(&out).unwrap();
+        let v = store.inpainted("S", "12", "a", "b").unwrap().unwrap();
+        assert_eq!(v[6 * 3 + 2], val(0, 3, 2) as f32);
+        assert!(store.inpainted("S", "12", "b", "a").unwrap().is_none());
+    }
+
+    #[test]
+    fn wrong_shape_and_missing_keys_are_errors_without_output() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = dir.path().join("bad.hdf5");
+        write_h5(&src, &[("S_a", 36, 10), ("S_b", 35, 10)]);
+        let out = dir.path().join("o.safetensors");
+        let opts = ImportOptions {
+            dim: 8,
+            progress: false,
+            ..Default::default()
+        };
+        let e = import_hdf5(&src, &out, &opts).unwrap_err();
+        assert!(
+            matches!(&e, FeatureError::BadShape { key, .. } if key == "S_b"),
+            "{e}"
+        );
+        assert!(!out.exists());
+        let narrow = ImportOptions {
+            dim: 11,
+            progress: false,
+            ..Default::default()
+        };
+        let src2 = dir.path().join("ok.hdf5");
+        write_h5(&src2, &[("S_a", 36, 10)]);
+        assert!(matches!(
+            import_hdf5(&src2, &out, &narrow),
+            Err(FeatureError::BadShape { .. })
+        ));
+        let expect = ImportOptions {
+            dim: 8,
+            progress: false,
+            expected_keys: Some(vec!["S_a".into(), "S_z".into()]),
+            ..Default::default()
+        };
+        let e = import_hdf5(&src2, &out, &expect).unwrap_err();
+        assert!(
+            matches!(&e, FeatureError::MissingKey { key, .. } if key == "S_z"),
+            "{e}"
+        );
+        assert!(!out.exists());
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            2,
+            "no temp files left"
+        );
+        let e = import_hdf5(&dir.path().join("none.hdf5"), &out, &opts).unwrap_err();
+        assert!(e.to_string().contains("none.hdf5"), "{e}");
+    }
+}
