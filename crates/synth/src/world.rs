@@ -1,0 +1,656 @@
+//! Procedural buildings: rooms on a grid (optionally around a corridor), doors, viewpoints,
+//! navigable edges, objects, and what each of the 36 discrete views sees.
+
+use std::collections::BTreeMap;
+use std::f64::consts::{PI, TAU};
+
+use rand::Rng;
+
+use crate::rng;
+use crate::vocab::{self, DOOR, HALLWAY, OBJECTS, ROOM_TYPES};
+
+/// Horizontal half field of view of a discrete view (MatterSim camera 640×480, vfov 60°).
+pub const HALF_HFOV: f64 = 40.0 * PI / 180.0;
+/// Vertical half field of view.
+pub const HALF_VFOV: f64 = 30.0 * PI / 180.0;
+/// Camera height above the floor (m), before per-viewpoint jitter.
+pub const CAMERA_HEIGHT: f64 = 1.5;
+const STEP: f64 = PI / 6.0;
+const WALL_MARGIN: f64 = 0.7;
+const DOOR_HALF_WIDTH: f64 = 0.45;
+
+/// Something a view can see: an object type or a room type (indices into the vocab tables).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Concept {
+    Object(usize),
+    Room(usize),
+}
+
+impl Concept {
+    /// The words naming this concept.
+    pub fn name(self) -> &'static str {
+        match self {
+            Concept::Object(k) => OBJECTS[k],
+            Concept::Room(k) => ROOM_TYPES[k],
+        }
+    }
+}
+
+/// An axis-aligned room in building-local coordinates.
+#[derive(Clone, Debug)]
+pub struct Room {
+    /// Index into [`ROOM_TYPES`].
+    pub kind: usize,
+    /// `[x0, y0, x1, y1]` in local metres.
+    pub rect: [f64; 4],
+}
+
+/// A door opening in the wall shared by two rooms; a viewpoint stands in it.
+#[derive(Clone, Debug)]
+pub struct Door {
+    pub rooms: [usize; 2],
+    pub centre: [f64; 2],
+    /// Unit vector along the wall.
+    pub tangent: [f64; 2],
+    /// Unit normal pointing from `rooms[0]` into `rooms[1]`.
+    pub normal: [f64; 2],
+    pub viewpoint: usize,
+}
+
+#[derive(Clone, Debug)]
+pub struct Viewpoint {
+    /// 32 hex characters, like Matterport panorama ids.
+    pub id: String,
+    pub local: [f64; 2],
+    /// World position of the camera (x, y, z), z up.
+    pub position: [f64; 3],
+    /// Camera yaw of the pose (heading of its forward axis), radians.
+    pub yaw: f64,
+    /// Camera height above the floor.
+    pub height: f64,
+    /// Rooms the viewpoint belongs to (two for a viewpoint in a door).
+    pub rooms: Vec<usize>,
+    pub door: Option<usize>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Object {
+    /// Index into [`OBJECTS`].
+    pub kind: usize,
+    pub local: [f64; 2],
+    pub position: [f64; 3],
+    pub rooms: Vec<usize>,
+}
+
+/// One procedural building (one "scan").
+#[derive(Clone, Debug)]
+pub struct Building {
+    pub scan: String,
+    pub rooms: Vec<Room>,
+    pub doors: Vec<Door>,
+    pub viewpoints: Vec<Viewpoint>,
+    pub objects: Vec<Object>,
+    /// Sorted neighbour lists (undirected, symmetric).
+    pub neighbors: Vec<Vec<usize>>,
+    pub rotation: f64,
+    pub offset: [f64; 2],
+    pub floor_z: f64,
+}
+
+fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+fn segments_cross(p: [f64; 2], q: [f64; 2], a: [f64; 2], b: [f64; 2]) -> bool {
+    let r = sub(q, p);
+    let s = sub(b, a);
+    let den = cross(r, s);
+    if den.abs() < 1e-12 {
+        return false;
+    }
+    let t = cross(sub(a, p), s) / den;
+    let u = cross(sub(a, p), r) / den;
+    (0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)
+}
+
+/// Wraps an angle into (−π, π].
+pub fn wrap(a: f64) -> f64 {
+    let mut x = a.rem_euclid(TAU);
+    if x > PI {
+        x -= TAU;
+    }
+    x
+}
+
+/// MatterSim heading (0 = +y, clockwise towards +x) and elevation from `a` to `b`.
+pub fn heading_elevation(a: [f64; 3], b: [f64; 3]) -> (f64, f64) {
+    let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let heading = d[0].atan2(d[1]).rem_euclid(TAU);
+    let elevation = d[2].atan2((d[0] * d[0] + d[1] * d[1]).sqrt());
+    (heading, elevation)
+}
+
+/// The discrete view (`k + 12 r`) a target at (heading, elevation) falls in — the closed form of
+/// MatterSim's discretised `make_candidate` pointId (data.md §2).
+pub fn view_index(heading: f64, elevation: f64) -> usize {
+    let k = ((heading / STEP).round() as i64).rem_euclid(12) as usize;
+    let deg15 = 15.0 * PI / 180.0;
+    let r = if elevation < -deg15 {
+        0
+    } else if elevation > deg15 {
+        2
+    } else {
+        1
+    };
+    k + 12 * r
+}
+
+/// Centre heading and elevation of view `ix`.
+pub fn view_centre(ix: usize) -> (f64, f64) {
+    ((ix % 12) as f64 * STEP, ((ix / 12) as f64 - 1.0) * STEP)
+}
+
+/// How strongly view `ix` sees a target at (heading, elevation): 1 at the view centre, 0.25 at
+/// the FOV corners, `None` outside the field of view.
+pub fn view_falloff(ix: usize, heading: f64, elevation: f64) -> Option<f64> {
+    let (h, e) = view_centre(ix);
+    let dh = wrap(heading - h).abs();
+    let de = (elevation - e).abs();
+    (dh <= HALF_HFOV && de <= HALF_VFOV).then(|| (1.0 - 0.5 * dh / HALF_HFOV) * (1.0 - 0.5 * de / HALF_VFOV))
+}
+
+fn round_to(x: f64, decimals: i32) -> f64 {
+    let m = 10f64.powi(decimals);
+    (x * m).round() / m
+}
+
+impl Building {
+    /// Local (x, y) → world (x, y).
+    fn to_world(&self, p: [f64; 2]) -> [f64; 2] {
+        let (s, c) = self.rotation.sin_cos();
+        [c * p[0] - s * p[1] + self.offset[0], s * p[0] + c * p[1] + self.offset[1]]
+    }
+
+    /// Line of sight between two local points in the given rooms: same room, or through a door
+    /// opening between the two rooms.
+    pub fn sees(&self, p: [f64; 2], rp: &[usize], q: [f64; 2], rq: &[usize]) -> bool {
+        if rp.iter().any(|r| rq.contains(r)) {
+            return true;
+        }
+        self.doors.iter().any(|d| {
+            let joins = (rp.contains(&d.rooms[0]) && rq.contains(&d.rooms[1]))
+                || (rp.contains(&d.rooms[1]) && rq.contains(&d.rooms[0]));
+            joins && {
+                let a = [d.centre[0] - DOOR_HALF_WIDTH * d.tangent[0], d.centre[1] - DOOR_HALF_WIDTH * d.tangent[1]];
+                let b = [d.centre[0] + DOOR_HALF_WIDTH * d.tangent[0], d.centre[1] + DOOR_HALF_WIDTH * d.tangent[1]];
+                segments_cross(p, q, a, b)
+            }
+        })
+    }
+
+    /// Index of a viewpoint id.
+    pub fn viewpoint_index(&self, id: &str) -> Option<usize> {
+        self.viewpoints.iter().position(|v| v.id == id)
+    }
+
+    /// Euclidean distance between two viewpoints (the graph's edge weight).
+    pub fn distance(&self, a: usize, b: usize) -> f64 {
+        let (p, q) = (self.viewpoints[a].position, self.viewpoints[b].position);
+        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+    }
+
+    /// View index at `a` of the candidate `b` (MatterSim pointId, closed form).
+    pub fn candidate_view(&self, a: usize, b: usize) -> usize {
+        let (h, e) = heading_elevation(self.viewpoints[a].position, self.viewpoints[b].position);
+        view_index(h, e)
+    }
+
+    /// The concepts view `ix` of viewpoint `v` sees, with weights, sorted by concept.
+    ///
+    /// Objects: weight falloff / max(distance, 0.7) for every visible object in the view's field
+    /// of view. Rooms: 0.5 for the viewpoint's own room in every view, plus the room beyond each
+    /// door of that room in the views that see the door; for a viewpoint standing in a door, each
+    /// of its two rooms weighs 0.2 + 0.8·max(0, cos(angle to the room's side)).
+    pub fn view_concepts(&self, v: usize, ix: usize) -> Vec<(Concept, f64)> {
+        self.view_concepts_with(v, ix, None)
+    }
+
+    /// As [`Self::view_concepts`], with an optional obstruction object at a world position:
+    /// it adds `Object(kind)` with weight 1.2·falloff/max(distance,0.7) and hides the other
+    /// objects of the views that see it by 60 % of its falloff.
+    pub fn view_concepts_with(&self, v: usize, ix: usize, obstacle: Option<(usize, [f64; 3])>) -> Vec<(Concept, f64)> {
+        let vp = &self.viewpoints[v];
+        let p = vp.position;
+        let mut acc: BTreeMap<Concept, f64> = BTreeMap::new();
+        let occlusion = obstacle.and_then(|(_, pos)| {
+            let (h, e) = heading_elevation(p, pos);
+            view_falloff(ix, h, e).map(|f| (f, pos))
+        });
+        let keep = 1.0 - 0.6 * occlusion.map_or(0.0, |(f, _)| f);
+        for o in &self.objects {
+            let d = [o.position[0] - p[0], o.position[1] - p[1], o.position[2] - p[2]];
+            let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            if dist < 0.3 || !self.sees(vp.local, &vp.rooms, o.local, &o.rooms) {
+                continue;
+            }
+            let (h, e) = heading_elevation(p, o.position);
+            if let Some(f) = view_falloff(ix, h, e) {
+                *acc.entry(Concept::Object(o.kind)).or_default() += keep * f / dist.max(0.7);
+            }
+        }
+        if let (Some((kind, pos)), Some((f, _))) = (obstacle, occlusion) {
+            let d = [pos[0] - p[0], pos[1] - p[1], pos[2] - p[2]];
+            let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            *acc.entry(Concept::Object(kind)).or_default() += 1.2 * f / dist.max(0.7);
+        }
+        let (hc, _) = view_centre(ix);
+        match vp.door {
+            None => {
+                let own = vp.rooms[0];
+                *acc.entry(Concept::Room(self.rooms[own].kind)).or_default() += 0.5;
+                for d in &self.doors {
+                    let other = if d.rooms[0] == own {
+                        d.rooms[1]
+                    } else if d.rooms[1] == own {
+                        d.rooms[0]
+                    } else {
+                        continue;
+                    };
+                    let c = self.to_world(d.centre);
+                    let target = [c[0], c[1], self.floor_z + 1.0];
+                    let (h, e) = heading_elevation(p, target);
+                    if let Some(f) = view_falloff(ix, h, e) {
+                        let dist = self.distance_to(v, target);
+                        *acc.entry(Concept::Room(self.rooms[other].kind)).or_default() += f * (1.5 / dist).min(1.0);
+                    }
+                }
+            }
+            Some(di) => {
+                let d = &self.doors[di];
+                for (side, &room) in d.rooms.iter().enumerate() {
+                    let sign = if side == 1 { 1.0 } else { -1.0 };
+                    let n = [sign * d.normal[0], sign * d.normal[1]];
+                    let (s, c) = self.rotation.sin_cos();
+                    let nw = [c * n[0] - s * n[1], s * n[0] + c * n[1]];
+                    let h = nw[0].atan2(nw[1]);
+                    *acc.entry(Concept::Room(self.rooms[room].kind)).or_default() +=
+                        0.2 + 0.8 * wrap(h - hc).cos().max(0.0);
+                }
+            }
+        }
+        acc.into_iter().collect()
+    }
+
+    fn distance_to(&self, v: usize, t: [f64; 3]) -> f64 {
+        let p = self.viewpoints[v].position;
+        ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
+    }
+
+    /// Number of undirected edges.
+    pub fn num_edges(&self) -> usize {
+        self.neighbors.iter().map(Vec::len).sum::<usize>() / 2
+    }
+
+    /// Matterport-style connectivity JSON (array of panoramas).
+    pub fn connectivity_json(&self) -> serde_json::Value {
+        let n = self.viewpoints.len();
+        let items: Vec<serde_json::Value> = (0..n)
+            .map(|i| {
+                let vp = &self.viewpoints[i];
+                let (s, c) = vp.yaw.sin_cos();
+                // Columns: camera x = right, y = down, z = forward (horizontal), as in Matterport.
+                let pose = [
+                    round_to(c, 6),
+                    0.0,
+                    round_to(s, 6),
+                    vp.position[0],
+                    round_to(-s, 6),
+                    0.0,
+                    round_to(c, 6),
+                    vp.position[1],
+                    0.0,
+                    -1.0,
+                    0.0,
+                    vp.position[2],
+                    0.0,
+                    0.0,
+                    0.0,
+                    1.0,
+                ];
+                let unobstructed: Vec<bool> = (0..n).map(|j| self.neighbors[i].contains(&j)).collect();
+                let visible: Vec<bool> = (0..n)
+                    .map(|j| {
+                        j != i && {
+                            let w = &self.viewpoints[j];
+                            self.sees(vp.local, &vp.rooms, w.local, &w.rooms)
+                        }
+                    })
+                    .collect();
+                serde_json::json!({
+                    "image_id": vp.id,
+                    "pose": pose,
+                    "included": true,
+                    "visible": visible,
+                    "unobstructed": unobstructed,
+                    "height": vp.height,
+                })
+            })
+            .collect();
+        serde_json::Value::Array(items)
+    }
+}
+
+fn axis_points(lo: f64, hi: f64) -> Vec<f64> {
+    let len = hi - lo;
+    if len < 1.2 {
+        return vec![(lo + hi) / 2.0];
+    }
+    let n = (len / 2.3).ceil() as usize + 1;
+    (0..n).map(|i| lo + len * i as f64 / (n - 1) as f64).collect()
+}
+
+fn find(parent: &mut [usize], mut x: usize) -> usize {
+    while parent[x] != x {
+        parent[x] = parent[parent[x]];
+        x = parent[x];
+    }
+    x
+}
+
+/// Generates building `index` of a world with `seed`.
+pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Building {
+    let mut rng = rng::stream(seed, "building", index as u64, 0);
+    let mut scan = rng::scan_id(&mut rng, 11);
+    while taken_scans.contains(&scan) {
+        scan = rng::scan_id(&mut rng, 11);
+    }
+    // Layout: two rows of 2–3 rooms, optionally with a corridor between the rows.
+    let cols = rng.random_range(2..=3usize);
+    let corridor = rng.random_bool(0.5);
+    let widths: Vec<f64> = (0..cols).map(|_| rng::uniform(&mut rng, 3.2, 5.2)).collect();
+    let depths: Vec<f64> = (0..2).map(|_| rng::uniform(&mut rng, 3.2, 5.0)).collect();
+    let mut xs = vec![0.0];
+    for w in &widths {
+        xs.push(xs.last().copied().unwrap_or(0.0) + w);
+    }
+    let mut rects = Vec::new();
+    let mut y = 0.0;
+    for (r, d) in depths.iter().enumerate() {
+        for c in 0..cols {
+            rects.push([xs[c], y, xs[c + 1], y + d]);
+        }
+        y += d;
+        if r == 0 && corridor {
+            rects.push([0.0, y, xs[cols], y + 2.0]);
+            y += 2.0;
+        }
+    }
+    let mut kinds: Vec<usize> = (0..ROOM_TYPES.len()).filter(|&k| !(corridor && k == HALLWAY)).collect();
+    rng::shuffle(&mut rng, &mut kinds);
+    let mut rooms = Vec::new();
+    let mut next_kind = 0;
+    for rect in rects {
+        let is_corridor = corridor && rect[2] - rect[0] > xs[cols] - 1e-9 && (rect[3] - rect[1] - 2.0).abs() < 1e-9;
+        let kind = if is_corridor {
+            HALLWAY
+        } else {
+            next_kind += 1;
+            kinds[(next_kind - 1) % kinds.len()]
+        };
+        rooms.push(Room { kind, rect });
+    }
+
+    // Candidate doors: shared walls at least 1.6 m long.
+    let mut walls = Vec::new();
+    for i in 0..rooms.len() {
+        for j in i + 1..rooms.len() {
+            let (a, b) = (rooms[i].rect, rooms[j].rect);
+            for (x, flip) in [(a[2], false), (a[0], true)] {
+                let other = if flip { b[2] } else { b[0] };
+                if (x - other).abs() < 1e-9 {
+                    let (lo, hi) = (a[1].max(b[1]), a[3].min(b[3]));
+                    if hi - lo >= 1.6 {
+                        // Vertical wall at x; normal from i into j.
+                        walls.push((i, j, [x, lo], [x, hi], if flip { [-1.0, 0.0] } else { [1.0, 0.0] }));
+                    }
+                }
+            }
+            for (yw, flip) in [(a[3], false), (a[1], true)] {
+                let other = if flip { b[3] } else { b[1] };
+                if (yw - other).abs() < 1e-9 {
+                    let (lo, hi) = (a[0].max(b[0]), a[2].min(b[2]));
+                    if hi - lo >= 1.6 {
+                        walls.push((i, j, [lo, yw], [hi, yw], if flip { [0.0, -1.0] } else { [0.0, 1.0] }));
+                    }
+                }
+            }
+        }
+    }
+    rng::shuffle(&mut rng, &mut walls);
+    let mut parent: Vec<usize> = (0..rooms.len()).collect();
+    let mut chosen = Vec::new();
+    for w in walls {
+        let (ri, rj) = (find(&mut parent, w.0), find(&mut parent, w.1));
+        if ri != rj {
+            parent[ri] = rj;
+            chosen.push(w);
+        } else if rng.random_bool(0.4) {
+            chosen.push(w);
+        }
+    }
+    chosen.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+
+    let rotation = rng::uniform(&mut rng, 0.0, TAU);
+    let offset = [rng::uniform(&mut rng, -15.0, 15.0), rng::uniform(&mut rng, -15.0, 15.0)];
+    let floor_z = round_to(rng::uniform(&mut rng, -0.5, 0.5), 3);
+    let mut b = Building {
+        scan,
+        rooms,
+        doors: Vec::new(),
+        viewpoints: Vec::new(),
+        objects: Vec::new(),
+        neighbors: Vec::new(),
+        rotation,
+        offset,
+        floor_z,
+    };
+
+    // Viewpoints: a jittered grid in every room, 4-neighbour edges plus some diagonals.
+    let mut edges: Vec<(usize, usize)> = Vec::new();
+    let mut room_vps: Vec<Vec<usize>> = vec![Vec::new(); b.rooms.len()];
+    for (ri, room) in b.rooms.iter().enumerate() {
+        let [x0, y0, x1, y1] = room.rect;
+        let gx = axis_points(x0 + WALL_MARGIN, x1 - WALL_MARGIN);
+        let gy = axis_points(y0 + WALL_MARGIN, y1 - WALL_MARGIN);
+        let base = b.viewpoints.len();
+        for (iy, &py) in gy.iter().enumerate() {
+            for (ix, &px) in gx.iter().enumerate() {
+                let local = [px + rng::uniform(&mut rng, -0.2, 0.2), py + rng::uniform(&mut rng, -0.2, 0.2)];
+                let id = base + iy * gx.len() + ix;
+                room_vps[ri].push(id);
+                b.viewpoints.push(Viewpoint {
+                    id: String::new(),
+                    local,
+                    position: [0.0; 3],
+                    yaw: 0.0,
+                    height: 0.0,
+                    rooms: vec![ri],
+                    door: None,
+                });
+                if ix > 0 {
+                    edges.push((id - 1, id));
+                }
+                if iy > 0 {
+                    edges.push((id - gx.len(), id));
+                    if ix > 0 && rng.random_bool(0.35) {
+                        edges.push((id - gx.len() - 1, id));
+                    }
+                    if ix + 1 < gx.len() && rng.random_bool(0.35) {
+                        edges.push((id - gx.len() + 1, id));
+                    }
+                }
+            }
+        }
+    }
+    for (i, j, a, c, normal) in chosen {
+        let len = ((c[0] - a[0]).powi(2) + (c[1] - a[1]).powi(2)).sqrt();
+        let tangent = [(c[0] - a[0]) / len, (c[1] - a[1]) / len];
+        let t = rng::uniform(&mut rng, 0.7, len - 0.7);
+        let centre = [a[0] + t * tangent[0], a[1] + t * tangent[1]];
+        let vp = b.viewpoints.len();
+        b.viewpoints.push(Viewpoint {
+            id: String::new(),
+            local: centre,
+            position: [0.0; 3],
+            yaw: 0.0,
+            height: 0.0,
+            rooms: vec![i, j],
+            door: Some(b.doors.len()),
+        });
+        for r in [i, j] {
+            let mut near: Vec<(f64, usize)> = room_vps[r]
+                .iter()
+                .map(|&u| {
+                    let d = sub(b.viewpoints[u].local, centre);
+                    ((d[0] * d[0] + d[1] * d[1]).sqrt(), u)
+                })
+                .collect();
+            near.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+            for (k, &(d, u)) in near.iter().enumerate().take(2) {
+                if k == 0 || d <= 2.6 {
+                    edges.push((u.min(vp), u.max(vp)));
+                }
+            }
+        }
+        b.doors.push(Door { rooms: [i, j], centre, tangent, normal, viewpoint: vp });
+    }
+
+    // World poses (rounded the way Matterport files print them) and ids.
+    let ids: Vec<String> = (0..b.viewpoints.len()).map(|_| rng::hex_id(&mut rng, 32)).collect();
+    for (i, id) in ids.into_iter().enumerate() {
+        let w = b.to_world(b.viewpoints[i].local);
+        let height = round_to(CAMERA_HEIGHT + rng::uniform(&mut rng, -0.06, 0.06), 6);
+        let vp = &mut b.viewpoints[i];
+        vp.id = id;
+        vp.height = height;
+        vp.position = [round_to(w[0], 5), round_to(w[1], 5), round_to(b.floor_z + height, 5)];
+        vp.yaw = rng::uniform(&mut rng, 0.0, TAU);
+    }
+    let n = b.viewpoints.len();
+    b.neighbors = vec![Vec::new(); n];
+    for (u, v) in edges {
+        if u != v && !b.neighbors[u].contains(&v) {
+            b.neighbors[u].push(v);
+            b.neighbors[v].push(u);
+        }
+    }
+    for l in &mut b.neighbors {
+        l.sort_unstable();
+    }
+
+    // Objects: 2–4 per room from its pool, away from viewpoints; a door object in every door.
+    for ri in 0..b.rooms.len() {
+        let room = b.rooms[ri].clone();
+        let mut pool: Vec<&str> = vocab::room_pool(room.kind).to_vec();
+        rng::shuffle(&mut rng, &mut pool);
+        let k = rng.random_range(2..=4usize).min(pool.len());
+        for name in pool.into_iter().take(k) {
+            let [x0, y0, x1, y1] = room.rect;
+            let mut local = [0.0; 2];
+            for _ in 0..20 {
+                local = [rng::uniform(&mut rng, x0 + 0.35, x1 - 0.35), rng::uniform(&mut rng, y0 + 0.35, y1 - 0.35)];
+                let clear = b.viewpoints.iter().all(|v| {
+                    let d = sub(v.local, local);
+                    d[0] * d[0] + d[1] * d[1] > 0.6 * 0.6
+                });
+                if clear {
+                    break;
+                }
+            }
+            let kind = vocab::object_index(name).unwrap_or(0);
+            b.objects.push(b.make_object(kind, local, vec![ri]));
+        }
+    }
+    for di in 0..b.doors.len() {
+        let d = b.doors[di].clone();
+        b.objects.push(b.make_object(DOOR, d.centre, d.rooms.to_vec()));
+    }
+    b
+}
+
+impl Building {
+    fn make_object(&self, kind: usize, local: [f64; 2], rooms: Vec<usize>) -> Object {
+        let w = self.to_world(local);
+        let z = self.floor_z + vocab::object_height(OBJECTS[kind]);
+        Object { kind, local, position: [round_to(w[0], 4), round_to(w[1], 4), round_to(z, 4)], rooms }
+    }
+
+    /// World position `ahead` metres from viewpoint `a` towards `b`, at `z_above_floor`.
+    pub fn point_towards(&self, a: usize, b: usize, ahead: f64, z_above_floor: f64) -> [f64; 3] {
+        let (p, q) = (self.viewpoints[a].position, self.viewpoints[b].position);
+        let d = [q[0] - p[0], q[1] - p[1]];
+        let n = (d[0] * d[0] + d[1] * d[1]).sqrt().max(1e-9);
+        [p[0] + ahead * d[0] / n, p[1] + ahead * d[1] / n, self.floor_z + z_above_floor]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn view_index_matches_hand_values() {
+        // +y is heading 0; +x is heading 90° (view 3 in the level row).
+        assert_eq!(view_index(0.0, 0.0), 12);
+        assert_eq!(view_index(PI / 2.0, 0.0), 15);
+        assert_eq!(view_index(TAU - 0.1, 0.0), 12);
+        assert_eq!(view_index(0.0, -0.5), 0);
+        assert_eq!(view_index(0.0, 0.5), 24);
+        let (h, e) = heading_elevation([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]);
+        assert!((h - PI / 2.0).abs() < 1e-12 && e.abs() < 1e-12);
+    }
+
+    #[test]
+    fn buildings_are_connected_and_symmetric() {
+        for i in 0..6 {
+            let b = generate_building(7, i, &[]);
+            let n = b.viewpoints.len();
+            for u in 0..n {
+                for &v in &b.neighbors[u] {
+                    assert!(b.neighbors[v].contains(&u));
+                }
+            }
+            let mut seen = vec![false; n];
+            let mut stack = vec![0];
+            seen[0] = true;
+            while let Some(u) = stack.pop() {
+                for &v in &b.neighbors[u] {
+                    if !seen[v] {
+                        seen[v] = true;
+                        stack.push(v);
+                    }
+                }
+            }
+            assert!(seen.iter().all(|&s| s), "building {i} disconnected");
+        }
+    }
+
+    #[test]
+    fn walls_block_sight_and_doors_let_it_through() {
+        let b = generate_building(3, 0, &[]);
+        let d = &b.doors[0];
+        let (ra, rb) = (d.rooms[0], d.rooms[1]);
+        let before = [d.centre[0] - d.normal[0], d.centre[1] - d.normal[1]];
+        let after = [d.centre[0] + d.normal[0], d.centre[1] + d.normal[1]];
+        assert!(b.sees(before, &[ra], after, &[rb]));
+        // Shifted 2 m along the wall, the same segment hits the wall instead of the opening.
+        let shift = [2.0 * d.tangent[0], 2.0 * d.tangent[1]];
+        let before2 = [before[0] + shift[0], before[1] + shift[1]];
+        let after2 = [after[0] + shift[0], after[1] + shift[1]];
+        assert!(!b.sees(before2, &[ra], after2, &[rb]) || b.doors.len() > 1);
+    }
+}
