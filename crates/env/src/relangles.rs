@@ -28,3 +28,59 @@ pub fn scan_relangles(scan: &str, scene: &Scene) -> Vec<(String, Value)> {
         })
         .collect()
 }
+
+/// Counts of a written file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RelanglesStats {
+    pub scans: usize,
+    /// Keys written (one per included viewpoint).
+    pub keys: usize,
+    /// Candidate entries in all.
+    pub candidates: usize,
+}
+
+/// Builds the whole `scanvp_candview_relangles.json` object for `world` (scans in name order,
+/// viewpoints in connectivity order), calling `tick` once per scan.
+pub fn relangles_json(world: &crate::World, tick: impl Fn() + Sync) -> (Value, RelanglesStats) {
+    use rayon::prelude::*;
+    let per_scan: Vec<Vec<(String, Value)>> = world
+        .scenes()
+        .par_iter()
+        .map(|(scan, scene)| {
+            let v = scan_relangles(scan, scene);
+            tick();
+            v
+        })
+        .collect();
+    let mut stats = RelanglesStats {
+        scans: per_scan.len(),
+        ..Default::default()
+    };
+    let mut root = Map::new();
+    for (k, v) in per_scan.into_iter().flatten() {
+        stats.keys += 1;
+        stats.candidates += v.as_object().map_or(0, Map::len);
+        root.insert(k, v);
+    }
+    (Value::Object(root), stats)
+}
+
+/// Writes `scanvp_candview_relangles.json` for every scan of `connectivity_dir` to `out`
+/// atomically (compact JSON, as `json.dump`).
+pub fn write_relangles(
+    connectivity_dir: &std::path::Path,
+    out: &std::path::Path,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<RelanglesStats, crate::EnvError> {
+    let world = crate::World::load(connectivity_dir)?;
+    if let Some(pb) = progress {
+        pb.set_length(world.scenes().len() as u64);
+    }
+    let (json, stats) = relangles_json(&world, || {
+        if let Some(pb) = progress {
+            pb.inc(1);
+        }
+    });
+    obvln_io::atomic_write_json(out, &json, None)?;
+    Ok(stats)
+}

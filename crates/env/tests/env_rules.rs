@@ -340,3 +340,66 @@ fn bad_inputs_name_the_problem() {
     let err = env.reset(vec![episode("A", 0.0, "C", &[])]).err().unwrap();
     assert!(err.to_string().contains("toy_A"), "{err}");
 }
+
+#[test]
+fn relangles_file_format() {
+    let dir = tempfile::tempdir().unwrap();
+    write_toy(dir.path());
+    let out = dir.path().join("out/scanvp_candview_relangles.json");
+    let stats = obvln_env::relangles::write_relangles(dir.path(), &out, None).unwrap();
+    assert_eq!(
+        (stats.scans, stats.keys, stats.candidates),
+        (1, 7, 5 + 2 + 2 + 1 + 1 + 2 + 1)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let m = v.as_object().unwrap();
+    // one key per included viewpoint, connectivity order; X is excluded
+    assert_eq!(
+        m.keys().map(String::as_str).collect::<Vec<_>>(),
+        [
+            "toy_A", "toy_B", "toy_C", "toy_D", "toy_E", "toy_F", "toy_G"
+        ]
+    );
+    let a = m["toy_A"].as_object().unwrap();
+    assert_eq!(
+        a.keys().map(String::as_str).collect::<Vec<_>>(),
+        ["B", "E", "C", "G", "D"]
+    );
+    let g: Vec<f64> = a["G"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    // G: view 15 (90°, 0); offsets (5°, 0); distance 5°
+    assert_eq!(g[0], 15.0);
+    assert!(
+        (g[1] - 5.0 * DEG).abs() < 1e-6 && (g[2] - 5.0 * DEG).abs() < 1e-6 && g[3].abs() < 1e-12
+    );
+    assert!(a["G"][0].is_u64());
+    let d: Vec<f64> = a["D"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    // D: view 6 (180°, −30°), elevation offset −36.87° + 30°
+    let de = (-1.5f64).atan2(2.0) + 30.0 * DEG;
+    assert!(
+        d[0] == 6.0
+            && d[2].abs() < 1e-6
+            && (d[3] - de).abs() < 1e-6
+            && (d[1] - de.abs()).abs() < 1e-6
+    );
+    // no temporary left behind
+    assert_eq!(std::fs::read_dir(out.parent().unwrap()).unwrap().count(), 1);
+    // a missing connectivity dir is an error naming it, and writes nothing
+    let bad = obvln_env::relangles::write_relangles(
+        &dir.path().join("nope"),
+        &dir.path().join("x.json"),
+        None,
+    );
+    assert!(bad.unwrap_err().to_string().contains("nope"));
+    assert!(!dir.path().join("x.json").exists());
+}
