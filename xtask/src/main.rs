@@ -4,6 +4,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod candidates;
 #[derive(Parser)]
 #[command(name = "cargo xtask", about = "obvln-rs tasks: data preparation, evaluation, export, benchmarks")]
 struct Cli {
@@ -15,6 +16,8 @@ struct Cli {
 enum Command {
     /// Print the data root the tasks would use.
     DataDir,
+    /// Write DUET's scanvp_candview_relangles.json (candidate views) from connectivity alone.
+    Candidates(candidates::CandidatesArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -33,5 +36,6 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Candidates(args) => candidates::run(args),
     }
 }
