@@ -69,7 +69,11 @@ impl Default for SynthConfig {
 impl SynthConfig {
     /// A small world for unit tests (dim 64, few paths).
     pub fn tiny(seed: u64) -> Self {
-        SynthConfig { seed, dim: 64, ..SynthConfig::default() }
+        SynthConfig {
+            seed,
+            dim: 64,
+            ..SynthConfig::default()
+        }
     }
 
     fn validate(&self) -> Result<(), SynthError> {
@@ -87,7 +91,10 @@ impl SynthConfig {
             return bad("dim must be at least 1".into());
         }
         if !(self.noise.is_finite() && self.noise >= 0.0) {
-            return bad(format!("noise must be finite and non-negative, got {}", self.noise));
+            return bad(format!(
+                "noise must be finite and non-negative, got {}",
+                self.noise
+            ));
         }
         Ok(())
     }
@@ -153,11 +160,20 @@ pub struct Embeddings {
 impl Embeddings {
     fn new(seed: u64, dim: usize) -> Self {
         let mut r = rng::stream(seed, "embeddings", 0, 0);
-        let mut table = |n: usize| (0..n).map(|_| rng::unit_vector(&mut r, dim)).collect::<Vec<_>>();
+        let mut table = |n: usize| {
+            (0..n)
+                .map(|_| rng::unit_vector(&mut r, dim))
+                .collect::<Vec<_>>()
+        };
         let objects = table(vocab::OBJECTS.len());
         let rooms = table(vocab::ROOM_TYPES.len());
         let directions = table(NUM_VIEWS);
-        Embeddings { dim, objects, rooms, directions }
+        Embeddings {
+            dim,
+            objects,
+            rooms,
+            directions,
+        }
     }
 
     /// The embedding of a concept.
@@ -203,9 +219,13 @@ impl World {
         let mut next_id = 1u64;
         for (bi, b) in buildings.iter().enumerate() {
             let mut r = rng::stream(seed, "paths", bi as u64, 0);
-            let candidates = paths::candidate_paths(b, &mut r);
+            let mut candidates = paths::candidate_paths(b, &mut r);
+            candidates.retain(|p| paths::describable(b, &concepts[bi], p));
             let quota: Vec<(Split, usize)> = if bi < first_unseen {
-                vec![(Split::Train, config.paths_per_building), (Split::ValSeen, config.val_seen_paths_per_building)]
+                vec![
+                    (Split::Train, config.paths_per_building),
+                    (Split::ValSeen, config.val_seen_paths_per_building),
+                ]
             } else {
                 vec![(Split::ValUnseen, config.val_unseen_paths_per_building)]
             };
@@ -217,17 +237,33 @@ impl World {
             for (split, n) in quota {
                 for path in it.by_ref().take(n) {
                     let mut ir = rng::stream(seed, "instructions", bi as u64, next_id);
-                    let heading = (r.random::<f64>() * std::f64::consts::TAU * 1000.0).floor() / 1000.0;
-                    let instructions =
-                        (0..3).map(|_| paths::instruction(b, &concepts[bi], &path, &mut ir)).collect();
+                    let heading =
+                        (r.random::<f64>() * std::f64::consts::TAU * 1000.0).floor() / 1000.0;
+                    let instructions = (0..3)
+                        .map(|_| paths::instruction(b, &concepts[bi], &path, &mut ir))
+                        .collect();
                     let distance = (paths::path_length(b, &path) * 100.0).round() / 100.0;
-                    episodes.push(Episode { split, building: bi, path_id: next_id, path, heading, distance, instructions });
+                    episodes.push(Episode {
+                        split,
+                        building: bi,
+                        path_id: next_id,
+                        path,
+                        heading,
+                        distance,
+                        instructions,
+                    });
                     next_id += 1;
                 }
             }
         }
         let embeddings = Embeddings::new(seed, config.dim);
-        Ok(World { config: config.clone(), buildings, embeddings, concepts, episodes })
+        Ok(World {
+            config: config.clone(),
+            buildings,
+            embeddings,
+            concepts,
+            episodes,
+        })
     }
 
     /// Index of a building by scan id.
@@ -259,7 +295,9 @@ impl World {
         let dim = self.config.dim;
         let sigma = f64::from(self.config.noise) / (dim as f64).sqrt();
         let mut r = rng::stream(self.config.seed, "noise", b as u64, v as u64);
-        (0..NUM_VIEWS * dim).map(|_| (sigma * rng::normal(&mut r)) as f32).collect()
+        (0..NUM_VIEWS * dim)
+            .map(|_| (sigma * rng::normal(&mut r)) as f32)
+            .collect()
     }
 
     /// The 36 × dim features of viewpoint `v` of building `b` (row-major, view order).
@@ -267,7 +305,11 @@ impl World {
         let dim = self.config.dim;
         let mut f = self.noise(b, v);
         for ix in 0..NUM_VIEWS {
-            self.compose(&mut f[ix * dim..(ix + 1) * dim], ix, &self.concepts[b][v][ix]);
+            self.compose(
+                &mut f[ix * dim..(ix + 1) * dim],
+                ix,
+                &self.concepts[b][v][ix],
+            );
         }
         f
     }
@@ -275,7 +317,12 @@ impl World {
     /// The obstruction object placed on the blocked edge `{here, other}` of path `path_id`.
     pub fn obstacle(&self, b: usize, path_id: u64, here: usize, other: usize) -> usize {
         let (lo, hi) = (here.min(other) as u64, here.max(other) as u64);
-        let mut r = rng::stream(self.config.seed, "obstacle", b as u64, path_id ^ (lo << 20) ^ (hi << 40));
+        let mut r = rng::stream(
+            self.config.seed,
+            "obstacle",
+            b as u64,
+            path_id ^ (lo << 20) ^ (hi << 40),
+        );
         let name = vocab::OBSTACLES[r.random_range(0..vocab::OBSTACLES.len())];
         vocab::object_index(name).unwrap_or(0)
     }
@@ -283,7 +330,13 @@ impl World {
     /// Inpainted 36 views at `here` with the edge towards `other` blocked: the obstruction object
     /// stands 1 m from `here` along the edge, 0.6 m above the floor; the views that see it mix in
     /// its embedding and lose part of the objects behind it ([`Building::view_concepts_with`]).
-    pub fn inpainted_features(&self, b: usize, path_id: u64, here: usize, other: usize) -> Vec<f32> {
+    pub fn inpainted_features(
+        &self,
+        b: usize,
+        path_id: u64,
+        here: usize,
+        other: usize,
+    ) -> Vec<f32> {
         let dim = self.config.dim;
         let bld = &self.buildings[b];
         let kind = self.obstacle(b, path_id, here, other);

@@ -43,7 +43,10 @@ pub struct SynthSummary {
 }
 
 fn out_err(path: &Path, problem: impl std::fmt::Display) -> SynthError {
-    SynthError::Output { path: path.to_path_buf(), problem: problem.to_string() }
+    SynthError::Output {
+        path: path.to_path_buf(),
+        problem: problem.to_string(),
+    }
 }
 
 struct F32Tensor {
@@ -71,7 +74,10 @@ fn tensor(values: &[f32], dim: usize) -> F32Tensor {
     for v in values {
         bytes.extend_from_slice(&v.to_le_bytes());
     }
-    F32Tensor { shape: vec![NUM_VIEWS, dim], bytes }
+    F32Tensor {
+        shape: vec![NUM_VIEWS, dim],
+        bytes,
+    }
 }
 
 fn write_safetensors(path: &Path, tensors: &BTreeMap<String, F32Tensor>) -> Result<(), SynthError> {
@@ -93,7 +99,9 @@ fn round(x: f64, decimals: i32) -> f64 {
 /// directory is removed and `out_dir` is untouched.
 pub fn generate(config: &SynthConfig, out_dir: &Path) -> Result<SynthSummary, SynthError> {
     let world = World::build(config)?;
-    let name = out_dir.file_name().ok_or_else(|| out_err(out_dir, "output path has no final component"))?;
+    let name = out_dir
+        .file_name()
+        .ok_or_else(|| out_err(out_dir, "output path has no final component"))?;
     let mut tmp_name = name.to_os_string();
     tmp_name.push(format!(".tmp-{}", std::process::id()));
     let tmp = out_dir.with_file_name(tmp_name);
@@ -145,26 +153,6 @@ pub fn r2r_json(world: &World, split: Split) -> Value {
     Value::Array(items)
 }
 
-/// `{scan: {path_id: [[vpA, vpB], ...]}}` of the blockable edges of every path (step00), scans
-/// and path ids in generation order; paths without a blockable edge are left out.
-pub fn block_edge_list(world: &World) -> Value {
-    let mut out = serde_json::Map::new();
-    for e in &world.episodes {
-        let b = &world.buildings[e.building];
-        let edges = world.blockable_edges(e.building, &e.path);
-        if edges.is_empty() {
-            continue;
-        }
-        let list: Vec<Value> =
-            edges.iter().map(|&(x, y)| json!([b.viewpoints[x].id, b.viewpoints[y].id])).collect();
-        let scan = out.entry(b.scan.clone()).or_insert_with(|| json!({}));
-        if let Some(m) = scan.as_object_mut() {
-            m.insert(e.path_id.to_string(), Value::Array(list));
-        }
-    }
-    Value::Object(out)
-}
-
 fn world_json(world: &World) -> Value {
     let scans: Vec<Value> = world
         .buildings
@@ -208,46 +196,69 @@ fn write_world(world: &World, root: &Path) -> Result<SynthSummary, SynthError> {
     }
     let mut scans: Vec<&str> = world.buildings.iter().map(|b| b.scan.as_str()).collect();
     scans.sort_unstable();
-    obvln_io::atomic_write_bytes(&conn.join("scans.txt"), format!("{}\n", scans.join("\n")).as_bytes())?;
+    obvln_io::atomic_write_bytes(
+        &conn.join("scans.txt"),
+        format!("{}\n", scans.join("\n")).as_bytes(),
+    )?;
     // R2R.
     let mut paths = BTreeMap::new();
     for split in Split::ALL {
         let v = r2r_json(world, split);
         paths.insert(split.name().to_string(), v.as_array().map_or(0, Vec::len));
-        obvln_io::atomic_write_json(&root.join("R2R").join(format!("R2R_{}.json", split.name())), &v, None)?;
+        obvln_io::atomic_write_json(
+            &root.join("R2R").join(format!("R2R_{}.json", split.name())),
+            &v,
+            None,
+        )?;
     }
     // Views.
     let mut views = BTreeMap::new();
     for (bi, b) in world.buildings.iter().enumerate() {
         for (vi, vp) in b.viewpoints.iter().enumerate() {
-            views.insert(format!("{}_{}", b.scan, vp.id), tensor(&world.view_features(bi, vi), dim));
+            views.insert(
+                format!("{}_{}", b.scan, vp.id),
+                tensor(&world.view_features(bi, vi), dim),
+            );
         }
         pb.inc(1);
     }
     write_safetensors(&root.join("features").join("views.safetensors"), &views)?;
     let view_keys = views.len();
     drop(views);
-    // Obstructions.
-    let blocks = block_edge_list(world);
-    let blockable_edges: usize =
-        blocks.as_object().map_or(0, |m| m.values().filter_map(Value::as_object).flat_map(|p| p.values()).count());
+    // Obstructions: block lists from obvln-uno, inpainted views for each blockable edge.
     let mut inpaint_keys = 0;
+    let mut blockable_edges = 0;
     if cfg.obstructions {
-        let uno = root.join("R2R-UNO");
-        obvln_io::atomic_write_json(&uno.join("block_edge_list.json"), &blocks, Some(4))?;
+        let lists = crate::uno::write_block_sets(root)?;
         let mut inpaint = BTreeMap::new();
-        for e in &world.episodes {
-            let b = &world.buildings[e.building];
-            for (x, y) in world.blockable_edges(e.building, &e.path) {
-                for (here, other) in [(x, y), (y, x)] {
-                    let key = format!("{}_{}_{}_{}", b.scan, e.path_id, b.viewpoints[here].id, b.viewpoints[other].id);
-                    inpaint.insert(key, tensor(&world.inpainted_features(e.building, e.path_id, here, other), dim));
+        for (scan, path_id, edges) in &lists {
+            let bi = world
+                .building_index(scan)
+                .ok_or_else(|| out_err(root, format!("unknown scan {scan}")))?;
+            let b = &world.buildings[bi];
+            let pid = u64::try_from(*path_id).map_err(|e| out_err(root, e))?;
+            blockable_edges += edges.len();
+            for (x, y) in edges {
+                let xi = b
+                    .viewpoint_index(x)
+                    .ok_or_else(|| out_err(root, format!("unknown viewpoint {x}")))?;
+                let yi = b
+                    .viewpoint_index(y)
+                    .ok_or_else(|| out_err(root, format!("unknown viewpoint {y}")))?;
+                for (here, other) in [(xi, yi), (yi, xi)] {
+                    let key = format!(
+                        "{}_{}_{}_{}",
+                        b.scan, pid, b.viewpoints[here].id, b.viewpoints[other].id
+                    );
+                    inpaint.insert(
+                        key,
+                        tensor(&world.inpainted_features(bi, pid, here, other), dim),
+                    );
                 }
             }
         }
         inpaint_keys = inpaint.len();
         write_safetensors(&root.join("features").join("inpaint.safetensors"), &inpaint)?;
-        crate::uno::write_block_sets(root)?;
     }
     pb.finish_and_clear();
     // Tokenizer.
@@ -301,7 +312,12 @@ fn write_world(world: &World, root: &Path) -> Result<SynthSummary, SynthError> {
     Ok(summary)
 }
 
-fn hash_tree(root: &Path, dir: &Path, files: &mut BTreeMap<String, String>, total: &mut u64) -> Result<(), SynthError> {
+fn hash_tree(
+    root: &Path,
+    dir: &Path,
+    files: &mut BTreeMap<String, String>,
+    total: &mut u64,
+) -> Result<(), SynthError> {
     let mut entries: Vec<PathBuf> = fs::read_dir(dir)
         .map_err(|e| obvln_io::IoError::io(dir, e))?
         .map(|e| e.map(|e| e.path()))
@@ -315,7 +331,11 @@ fn hash_tree(root: &Path, dir: &Path, files: &mut BTreeMap<String, String>, tota
             let bytes = fs::read(&p).map_err(|e| obvln_io::IoError::io(&p, e))?;
             *total += bytes.len() as u64;
             let rel = p.strip_prefix(root).map_err(|e| out_err(&p, e))?;
-            let rel = rel.components().map(|c| c.as_os_str().to_string_lossy()).collect::<Vec<_>>().join("/");
+            let rel = rel
+                .components()
+                .map(|c| c.as_os_str().to_string_lossy())
+                .collect::<Vec<_>>()
+                .join("/");
             let digest = Sha256::digest(&bytes);
             files.insert(rel, digest.iter().map(|b| format!("{b:02x}")).collect());
         }

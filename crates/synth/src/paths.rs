@@ -119,9 +119,18 @@ fn weight(list: &[(Concept, f64)], c: Concept) -> f64 {
 
 /// Landmarks for the move `u → v`: concepts of the candidate view towards `v` ranked by
 /// contrast (weight there minus the best weight in the views of the other neighbours of `u`).
-pub fn landmarks(b: &Building, concepts: &[ViewConcepts], u: usize, v: usize) -> Vec<(Concept, f64)> {
+pub fn landmarks(
+    b: &Building,
+    concepts: &[ViewConcepts],
+    u: usize,
+    v: usize,
+) -> Vec<(Concept, f64)> {
     let target_view = b.candidate_view(u, v);
-    let others: Vec<usize> = b.neighbors[u].iter().filter(|&&n| n != v).map(|&n| b.candidate_view(u, n)).collect();
+    let others: Vec<usize> = b.neighbors[u]
+        .iter()
+        .filter(|&&n| n != v)
+        .map(|&n| b.candidate_view(u, n))
+        .collect();
     let own_room = match b.viewpoints[u].door {
         None => Some(Concept::Room(b.rooms[b.viewpoints[u].rooms[0]].kind)),
         Some(_) => None,
@@ -131,12 +140,28 @@ pub fn landmarks(b: &Building, concepts: &[ViewConcepts], u: usize, v: usize) ->
         .iter()
         .filter(|(c, _)| Some(*c) != own_room)
         .map(|&(c, w)| {
-            let rival = others.iter().map(|&ix| weight(&concepts[u][ix], c)).fold(0.0, f64::max);
+            let rival = others
+                .iter()
+                .map(|&ix| weight(&concepts[u][ix], c))
+                .fold(0.0, f64::max);
             (c, w - rival)
         })
         .collect();
     ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     ranked
+}
+
+/// Minimum landmark contrast for a move to count as describable.
+pub const MIN_CONTRAST: f64 = 0.12;
+
+/// Whether every move of `path` has a landmark of contrast at least [`MIN_CONTRAST`] (the
+/// generator only annotates such paths, as an annotator would only describe what can be seen).
+pub fn describable(b: &Building, concepts: &[ViewConcepts], path: &[usize]) -> bool {
+    path.windows(2).all(|w| {
+        landmarks(b, concepts, w[0], w[1])
+            .first()
+            .is_some_and(|x| x.1 >= MIN_CONTRAST)
+    })
 }
 
 /// Turn class at the middle of `a → b → c`: 0 straight, 1 left, 2 right, 3 around.
@@ -163,7 +188,10 @@ pub fn goal_object(b: &Building, goal: usize) -> Option<usize> {
         .iter()
         .filter(|o| b.sees(vp.local, &vp.rooms, o.local, &o.rooms))
         .map(|o| {
-            let d = [o.position[0] - vp.position[0], o.position[1] - vp.position[1]];
+            let d = [
+                o.position[0] - vp.position[0],
+                o.position[1] - vp.position[1],
+            ];
             ((d[0] * d[0] + d[1] * d[1]).sqrt(), o.kind)
         })
         .filter(|(d, _)| *d >= 0.3)
@@ -177,10 +205,18 @@ fn pick<'a>(rng: &mut ChaCha8Rng, xs: &[&'a str]) -> &'a str {
 
 /// One templated instruction for `path`: optional exit phrase, one clause per move naming its
 /// landmark (with the turn word), and a stop phrase naming the object nearest to the goal.
-pub fn instruction(b: &Building, concepts: &[ViewConcepts], path: &[usize], rng: &mut ChaCha8Rng) -> String {
+pub fn instruction(
+    b: &Building,
+    concepts: &[ViewConcepts],
+    path: &[usize],
+    rng: &mut ChaCha8Rng,
+) -> String {
     let mut clauses: Vec<String> = Vec::new();
     let start = &b.viewpoints[path[0]];
-    let leaves_start_room = start.door.is_none() && path.iter().any(|&p| !b.viewpoints[p].rooms.contains(&start.rooms[0]));
+    let leaves_start_room = start.door.is_none()
+        && path
+            .iter()
+            .any(|&p| !b.viewpoints[p].rooms.contains(&start.rooms[0]));
     let mut exit = None;
     if leaves_start_room && rng.random_bool(0.7) {
         let room = vocab::ROOM_TYPES[b.rooms[start.rooms[0]].kind];
@@ -189,21 +225,34 @@ pub fn instruction(b: &Building, concepts: &[ViewConcepts], path: &[usize], rng:
     for i in 1..path.len() {
         let ranked = landmarks(b, concepts, path[i - 1], path[i]);
         let best = ranked.first().map_or(0.0, |x| x.1);
-        let good: Vec<Concept> = ranked.iter().filter(|(_, c)| *c >= 0.75 * best && *c > 0.1).map(|(c, _)| *c).collect();
+        let good: Vec<Concept> = ranked
+            .iter()
+            .filter(|(_, c)| *c >= (0.75 * best).max(MIN_CONTRAST))
+            .map(|(c, _)| *c)
+            .collect();
         let concept = if good.is_empty() {
-            // No distinctive landmark: name the strongest thing in that view.
-            let ix = b.candidate_view(path[i - 1], path[i]);
-            concepts[path[i - 1]][ix].iter().max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0))).map(|x| x.0)
+            // No distinctive landmark: name the least ambiguous one.
+            ranked.first().map(|x| x.0)
         } else {
             Some(good[rng.random_range(0..good.len())])
         };
         let Some(concept) = concept else { continue };
-        let t = if i == 1 { None } else { Some(turn(b, path[i - 2], path[i - 1], path[i])) };
+        let t = if i == 1 {
+            None
+        } else {
+            Some(turn(b, path[i - 2], path[i - 1], path[i]))
+        };
         let clause = match (concept, t) {
-            (Concept::Object(_), None) => pick(rng, vocab::FIRST_OBJECT).replace("{X}", concept.name()),
+            (Concept::Object(_), None) => {
+                pick(rng, vocab::FIRST_OBJECT).replace("{X}", concept.name())
+            }
             (Concept::Room(_), None) => pick(rng, vocab::FIRST_ROOM).replace("{R}", concept.name()),
-            (Concept::Object(_), Some(t)) => pick(rng, vocab::MOVE_OBJECT[t]).replace("{X}", concept.name()),
-            (Concept::Room(_), Some(t)) => pick(rng, vocab::MOVE_ROOM[t]).replace("{R}", concept.name()),
+            (Concept::Object(_), Some(t)) => {
+                pick(rng, vocab::MOVE_OBJECT[t]).replace("{X}", concept.name())
+            }
+            (Concept::Room(_), Some(t)) => {
+                pick(rng, vocab::MOVE_ROOM[t]).replace("{R}", concept.name())
+            }
         };
         clauses.push(clause);
     }
@@ -260,7 +309,9 @@ pub fn parse_instruction(words: &[String]) -> (Vec<Concept>, Option<Concept>) {
             }
         }
         if let Some((c, len)) = matched {
-            let exit = i >= 2 && words[i - 1] == "the" && vocab::EXIT_WORDS.contains(&words[i - 2].as_str());
+            let exit = i >= 2
+                && words[i - 1] == "the"
+                && vocab::EXIT_WORDS.contains(&words[i - 2].as_str());
             if stopping {
                 goal = Some(c);
             } else if !exit {

@@ -53,13 +53,17 @@ pub fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
 /// `n` random lower-case hex characters.
 pub fn hex_id(rng: &mut ChaCha8Rng, n: usize) -> String {
     const HEX: &[u8] = b"0123456789abcdef";
-    (0..n).map(|_| HEX[rng.random_range(0..16)] as char).collect()
+    (0..n)
+        .map(|_| HEX[rng.random_range(0..16)] as char)
+        .collect()
 }
 
 /// `n` random alphanumeric characters (Matterport scan ids look like `17DRP5sb8fy`).
 pub fn scan_id(rng: &mut ChaCha8Rng, n: usize) -> String {
     const ALNUM: &[u8] = b"0123456789ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz";
-    (0..n).map(|_| ALNUM[rng.random_range(0..ALNUM.len())] as char).collect()
+    (0..n)
+        .map(|_| ALNUM[rng.random_range(0..ALNUM.len())] as char)
+        .collect()
 }
 
 /// Fisher–Yates shuffle (explicit, so the order never depends on a crate's implementation).

@@ -21,25 +21,70 @@ pub const HALLWAY: usize = 5;
 
 /// Object types (one word each).
 pub const OBJECTS: &[&str] = &[
-    "sofa", "plant", "table", "bed", "door", "sink", "lamp", "chair", "fridge", "tv", "painting",
-    "mirror", "shelf", "stove", "toilet", "bathtub", "desk", "armchair", "fireplace", "piano",
-    "dresser", "counter", "bench", "clock", "vase", "cabinet", "washer", "computer", "crib",
-    "treadmill", "bookcase", "rug", "box", "suitcase", "ladder", "bicycle",
+    "sofa",
+    "plant",
+    "table",
+    "bed",
+    "door",
+    "sink",
+    "lamp",
+    "chair",
+    "fridge",
+    "tv",
+    "painting",
+    "mirror",
+    "shelf",
+    "stove",
+    "toilet",
+    "bathtub",
+    "desk",
+    "armchair",
+    "fireplace",
+    "piano",
+    "dresser",
+    "counter",
+    "bench",
+    "clock",
+    "vase",
+    "cabinet",
+    "washer",
+    "computer",
+    "crib",
+    "treadmill",
+    "bookcase",
+    "rug",
+    "box",
+    "suitcase",
+    "ladder",
+    "bicycle",
 ];
 
 /// Index of "door" in [`OBJECTS`] (placed at every door opening).
 pub const DOOR: usize = 4;
 
 /// Objects that obstruct a blocked edge in the inpainted views.
-pub const OBSTACLES: &[&str] = &["chair", "box", "plant", "table", "suitcase", "ladder", "bicycle"];
+pub const OBSTACLES: &[&str] = &[
+    "chair", "box", "plant", "table", "suitcase", "ladder", "bicycle",
+];
 
 /// Object pool per room type (same order as [`ROOM_TYPES`]) and typical object heights (m).
 pub fn room_pool(room: usize) -> &'static [&'static str] {
     match room {
-        0 => &["fridge", "stove", "sink", "counter", "table", "cabinet", "clock"],
+        0 => &[
+            "fridge", "stove", "sink", "counter", "table", "cabinet", "clock",
+        ],
         1 => &["bed", "lamp", "dresser", "painting", "mirror", "rug"],
         2 => &["sink", "toilet", "bathtub", "mirror", "cabinet"],
-        3 => &["sofa", "tv", "armchair", "fireplace", "plant", "painting", "lamp", "piano"],
+        3 => &[
+            "sofa",
+            "tv",
+            "armchair",
+            "fireplace",
+            "plant",
+            "painting",
+            "lamp",
+            "piano",
+        ],
         4 => &["table", "chair", "vase", "painting", "cabinet", "clock"],
         5 => &["painting", "plant", "bench", "clock", "vase"],
         6 => &["desk", "chair", "shelf", "computer", "lamp", "bookcase"],
@@ -73,15 +118,32 @@ pub const EXIT: &[&str] = &["walk out of the {R}", "exit the {R}", "leave the {R
 
 /// Moves towards an object landmark, by turn (straight, left, right, around); `{X}` = object.
 pub const MOVE_OBJECT: &[&[&str]] = &[
-    &["walk past the {X}", "go straight to the {X}", "continue past the {X}", "head towards the {X}"],
-    &["turn left at the {X}", "go left towards the {X}", "turn left and walk to the {X}"],
-    &["turn right at the {X}", "go right towards the {X}", "turn right and walk to the {X}"],
+    &[
+        "walk past the {X}",
+        "go straight to the {X}",
+        "continue past the {X}",
+        "head towards the {X}",
+    ],
+    &[
+        "turn left at the {X}",
+        "go left towards the {X}",
+        "turn left and walk to the {X}",
+    ],
+    &[
+        "turn right at the {X}",
+        "go right towards the {X}",
+        "turn right and walk to the {X}",
+    ],
     &["turn around and walk to the {X}", "go back towards the {X}"],
 ];
 
 /// Moves into a room landmark, by turn; `{R}` = room name.
 pub const MOVE_ROOM: &[&[&str]] = &[
-    &["enter the {R}", "go into the {R}", "walk straight into the {R}"],
+    &[
+        "enter the {R}",
+        "go into the {R}",
+        "walk straight into the {R}",
+    ],
     &["turn left into the {R}", "go left into the {R}"],
     &["turn right into the {R}", "go right into the {R}"],
     &["turn around and go into the {R}", "go back into the {R}"],
@@ -95,7 +157,12 @@ pub const FIRST_ROOM: &[&str] = &["go into the {R}", "walk into the {R}", "head 
 pub const JOIN: &[&str] = &[", ", ", then ", " and "];
 
 /// Stop phrases (`{X}` = object near the goal).
-pub const STOP: &[&str] = &["stop by the {X}", "wait next to the {X}", "stop near the {X}", "stop at the {X}"];
+pub const STOP: &[&str] = &[
+    "stop by the {X}",
+    "wait next to the {X}",
+    "stop near the {X}",
+    "stop at the {X}",
+];
 
 /// Words that introduce the start room (its mention is not a move).
 pub const EXIT_WORDS: &[&str] = &["of", "exit", "leave"];
@@ -136,7 +203,13 @@ pub fn vocabulary() -> Vec<String> {
             set.insert(w);
         }
     };
-    for s in EXIT.iter().chain(FIRST_OBJECT).chain(FIRST_ROOM).chain(JOIN).chain(STOP) {
+    for s in EXIT
+        .iter()
+        .chain(FIRST_OBJECT)
+        .chain(FIRST_ROOM)
+        .chain(JOIN)
+        .chain(STOP)
+    {
         add(s);
     }
     for group in MOVE_OBJECT.iter().chain(MOVE_ROOM) {
@@ -173,9 +246,12 @@ mod tests {
 
     #[test]
     fn words_split_like_bert_basic() {
-        assert_eq!(words("Walk out of the Kitchen, then stop."), [
-            "walk", "out", "of", "the", "kitchen", ",", "then", "stop", "."
-        ]);
+        assert_eq!(
+            words("Walk out of the Kitchen, then stop."),
+            [
+                "walk", "out", "of", "the", "kitchen", ",", "then", "stop", "."
+            ]
+        );
     }
 
     #[test]

@@ -154,13 +154,17 @@ pub fn view_centre(ix: usize) -> (f64, f64) {
     ((ix % 12) as f64 * STEP, ((ix / 12) as f64 - 1.0) * STEP)
 }
 
-/// How strongly view `ix` sees a target at (heading, elevation): 1 at the view centre, 0.25 at
-/// the FOV corners, `None` outside the field of view.
+/// Angular width (radians) of the Gaussian saliency profile of a view.
+pub const SALIENCY_WIDTH: f64 = 25.0 * PI / 180.0;
+
+/// How strongly view `ix` sees a target at (heading, elevation): exp(−(Δh² + Δe²)/w²) with
+/// w = 25° (1 at the view centre, 0.24 one view step away), `None` outside the field of view.
 pub fn view_falloff(ix: usize, heading: f64, elevation: f64) -> Option<f64> {
     let (h, e) = view_centre(ix);
     let dh = wrap(heading - h).abs();
     let de = (elevation - e).abs();
-    (dh <= HALF_HFOV && de <= HALF_VFOV).then(|| (1.0 - 0.5 * dh / HALF_HFOV) * (1.0 - 0.5 * de / HALF_VFOV))
+    (dh <= HALF_HFOV && de <= HALF_VFOV)
+        .then(|| (-(dh * dh + de * de) / (SALIENCY_WIDTH * SALIENCY_WIDTH)).exp())
 }
 
 fn round_to(x: f64, decimals: i32) -> f64 {
@@ -172,7 +176,10 @@ impl Building {
     /// Local (x, y) → world (x, y).
     fn to_world(&self, p: [f64; 2]) -> [f64; 2] {
         let (s, c) = self.rotation.sin_cos();
-        [c * p[0] - s * p[1] + self.offset[0], s * p[0] + c * p[1] + self.offset[1]]
+        [
+            c * p[0] - s * p[1] + self.offset[0],
+            s * p[0] + c * p[1] + self.offset[1],
+        ]
     }
 
     /// Line of sight between two local points in the given rooms: same room, or through a door
@@ -185,8 +192,14 @@ impl Building {
             let joins = (rp.contains(&d.rooms[0]) && rq.contains(&d.rooms[1]))
                 || (rp.contains(&d.rooms[1]) && rq.contains(&d.rooms[0]));
             joins && {
-                let a = [d.centre[0] - DOOR_HALF_WIDTH * d.tangent[0], d.centre[1] - DOOR_HALF_WIDTH * d.tangent[1]];
-                let b = [d.centre[0] + DOOR_HALF_WIDTH * d.tangent[0], d.centre[1] + DOOR_HALF_WIDTH * d.tangent[1]];
+                let a = [
+                    d.centre[0] - DOOR_HALF_WIDTH * d.tangent[0],
+                    d.centre[1] - DOOR_HALF_WIDTH * d.tangent[1],
+                ];
+                let b = [
+                    d.centre[0] + DOOR_HALF_WIDTH * d.tangent[0],
+                    d.centre[1] + DOOR_HALF_WIDTH * d.tangent[1],
+                ];
                 segments_cross(p, q, a, b)
             }
         })
@@ -214,7 +227,7 @@ impl Building {
     /// Objects: weight falloff / max(distance, 0.7) for every visible object in the view's field
     /// of view. Rooms: 0.5 for the viewpoint's own room in every view, plus the room beyond each
     /// door of that room in the views that see the door; for a viewpoint standing in a door, each
-    /// of its two rooms weighs 0.2 + 0.8·max(0, cos(angle to the room's side)).
+    /// of its two rooms weighs 0.2 + 0.8·exp(−(angle to the room's side / 35°)²).
     pub fn view_concepts(&self, v: usize, ix: usize) -> Vec<(Concept, f64)> {
         self.view_concepts_with(v, ix, None)
     }
@@ -222,7 +235,12 @@ impl Building {
     /// As [`Self::view_concepts`], with an optional obstruction object at a world position:
     /// it adds `Object(kind)` with weight 1.2·falloff/max(distance,0.7) and hides the other
     /// objects of the views that see it by 60 % of its falloff.
-    pub fn view_concepts_with(&self, v: usize, ix: usize, obstacle: Option<(usize, [f64; 3])>) -> Vec<(Concept, f64)> {
+    pub fn view_concepts_with(
+        &self,
+        v: usize,
+        ix: usize,
+        obstacle: Option<(usize, [f64; 3])>,
+    ) -> Vec<(Concept, f64)> {
         let vp = &self.viewpoints[v];
         let p = vp.position;
         let mut acc: BTreeMap<Concept, f64> = BTreeMap::new();
@@ -232,7 +250,11 @@ impl Building {
         });
         let keep = 1.0 - 0.6 * occlusion.map_or(0.0, |(f, _)| f);
         for o in &self.objects {
-            let d = [o.position[0] - p[0], o.position[1] - p[1], o.position[2] - p[2]];
+            let d = [
+                o.position[0] - p[0],
+                o.position[1] - p[1],
+                o.position[2] - p[2],
+            ];
             let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             if dist < 0.3 || !self.sees(vp.local, &vp.rooms, o.local, &o.rooms) {
                 continue;
@@ -265,7 +287,8 @@ impl Building {
                     let (h, e) = heading_elevation(p, target);
                     if let Some(f) = view_falloff(ix, h, e) {
                         let dist = self.distance_to(v, target);
-                        *acc.entry(Concept::Room(self.rooms[other].kind)).or_default() += f * (1.5 / dist).min(1.0);
+                        *acc.entry(Concept::Room(self.rooms[other].kind))
+                            .or_default() += f * (1.5 / dist).min(1.0);
                     }
                 }
             }
@@ -277,8 +300,9 @@ impl Building {
                     let (s, c) = self.rotation.sin_cos();
                     let nw = [c * n[0] - s * n[1], s * n[0] + c * n[1]];
                     let h = nw[0].atan2(nw[1]);
+                    let dh = wrap(h - hc) / (1.4 * SALIENCY_WIDTH);
                     *acc.entry(Concept::Room(self.rooms[room].kind)).or_default() +=
-                        0.2 + 0.8 * wrap(h - hc).cos().max(0.0);
+                        0.2 + 0.8 * (-dh * dh).exp();
                 }
             }
         }
@@ -321,7 +345,8 @@ impl Building {
                     0.0,
                     1.0,
                 ];
-                let unobstructed: Vec<bool> = (0..n).map(|j| self.neighbors[i].contains(&j)).collect();
+                let unobstructed: Vec<bool> =
+                    (0..n).map(|j| self.neighbors[i].contains(&j)).collect();
                 let visible: Vec<bool> = (0..n)
                     .map(|j| {
                         j != i && {
@@ -350,7 +375,9 @@ fn axis_points(lo: f64, hi: f64) -> Vec<f64> {
         return vec![(lo + hi) / 2.0];
     }
     let n = (len / 2.3).ceil() as usize + 1;
-    (0..n).map(|i| lo + len * i as f64 / (n - 1) as f64).collect()
+    (0..n)
+        .map(|i| lo + len * i as f64 / (n - 1) as f64)
+        .collect()
 }
 
 fn find(parent: &mut [usize], mut x: usize) -> usize {
@@ -371,7 +398,9 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
     // Layout: two rows of 2–3 rooms, optionally with a corridor between the rows.
     let cols = rng.random_range(2..=3usize);
     let corridor = rng.random_bool(0.5);
-    let widths: Vec<f64> = (0..cols).map(|_| rng::uniform(&mut rng, 3.2, 5.2)).collect();
+    let widths: Vec<f64> = (0..cols)
+        .map(|_| rng::uniform(&mut rng, 3.2, 5.2))
+        .collect();
     let depths: Vec<f64> = (0..2).map(|_| rng::uniform(&mut rng, 3.2, 5.0)).collect();
     let mut xs = vec![0.0];
     for w in &widths {
@@ -389,12 +418,16 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
             y += 2.0;
         }
     }
-    let mut kinds: Vec<usize> = (0..ROOM_TYPES.len()).filter(|&k| !(corridor && k == HALLWAY)).collect();
+    let mut kinds: Vec<usize> = (0..ROOM_TYPES.len())
+        .filter(|&k| !(corridor && k == HALLWAY))
+        .collect();
     rng::shuffle(&mut rng, &mut kinds);
     let mut rooms = Vec::new();
     let mut next_kind = 0;
     for rect in rects {
-        let is_corridor = corridor && rect[2] - rect[0] > xs[cols] - 1e-9 && (rect[3] - rect[1] - 2.0).abs() < 1e-9;
+        let is_corridor = corridor
+            && rect[2] - rect[0] > xs[cols] - 1e-9
+            && (rect[3] - rect[1] - 2.0).abs() < 1e-9;
         let kind = if is_corridor {
             HALLWAY
         } else {
@@ -415,7 +448,13 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
                     let (lo, hi) = (a[1].max(b[1]), a[3].min(b[3]));
                     if hi - lo >= 1.6 {
                         // Vertical wall at x; normal from i into j.
-                        walls.push((i, j, [x, lo], [x, hi], if flip { [-1.0, 0.0] } else { [1.0, 0.0] }));
+                        walls.push((
+                            i,
+                            j,
+                            [x, lo],
+                            [x, hi],
+                            if flip { [-1.0, 0.0] } else { [1.0, 0.0] },
+                        ));
                     }
                 }
             }
@@ -424,7 +463,13 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
                 if (yw - other).abs() < 1e-9 {
                     let (lo, hi) = (a[0].max(b[0]), a[2].min(b[2]));
                     if hi - lo >= 1.6 {
-                        walls.push((i, j, [lo, yw], [hi, yw], if flip { [0.0, -1.0] } else { [0.0, 1.0] }));
+                        walls.push((
+                            i,
+                            j,
+                            [lo, yw],
+                            [hi, yw],
+                            if flip { [0.0, -1.0] } else { [0.0, 1.0] },
+                        ));
                     }
                 }
             }
@@ -445,7 +490,10 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
     chosen.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
 
     let rotation = rng::uniform(&mut rng, 0.0, TAU);
-    let offset = [rng::uniform(&mut rng, -15.0, 15.0), rng::uniform(&mut rng, -15.0, 15.0)];
+    let offset = [
+        rng::uniform(&mut rng, -15.0, 15.0),
+        rng::uniform(&mut rng, -15.0, 15.0),
+    ];
     let floor_z = round_to(rng::uniform(&mut rng, -0.5, 0.5), 3);
     let mut b = Building {
         scan,
@@ -469,7 +517,10 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
         let base = b.viewpoints.len();
         for (iy, &py) in gy.iter().enumerate() {
             for (ix, &px) in gx.iter().enumerate() {
-                let local = [px + rng::uniform(&mut rng, -0.2, 0.2), py + rng::uniform(&mut rng, -0.2, 0.2)];
+                let local = [
+                    px + rng::uniform(&mut rng, -0.2, 0.2),
+                    py + rng::uniform(&mut rng, -0.2, 0.2),
+                ];
                 let id = base + iy * gx.len() + ix;
                 room_vps[ri].push(id);
                 b.viewpoints.push(Viewpoint {
@@ -526,18 +577,30 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
                 }
             }
         }
-        b.doors.push(Door { rooms: [i, j], centre, tangent, normal, viewpoint: vp });
+        b.doors.push(Door {
+            rooms: [i, j],
+            centre,
+            tangent,
+            normal,
+            viewpoint: vp,
+        });
     }
 
     // World poses (rounded the way Matterport files print them) and ids.
-    let ids: Vec<String> = (0..b.viewpoints.len()).map(|_| rng::hex_id(&mut rng, 32)).collect();
+    let ids: Vec<String> = (0..b.viewpoints.len())
+        .map(|_| rng::hex_id(&mut rng, 32))
+        .collect();
     for (i, id) in ids.into_iter().enumerate() {
         let w = b.to_world(b.viewpoints[i].local);
         let height = round_to(CAMERA_HEIGHT + rng::uniform(&mut rng, -0.06, 0.06), 6);
         let vp = &mut b.viewpoints[i];
         vp.id = id;
         vp.height = height;
-        vp.position = [round_to(w[0], 5), round_to(w[1], 5), round_to(b.floor_z + height, 5)];
+        vp.position = [
+            round_to(w[0], 5),
+            round_to(w[1], 5),
+            round_to(b.floor_z + height, 5),
+        ];
         vp.yaw = rng::uniform(&mut rng, 0.0, TAU);
     }
     let n = b.viewpoints.len();
@@ -552,17 +615,20 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
         l.sort_unstable();
     }
 
-    // Objects: 2–4 per room from its pool, away from viewpoints; a door object in every door.
+    // Objects: 3–5 per room from its pool, away from viewpoints; a door object in every door.
     for ri in 0..b.rooms.len() {
         let room = b.rooms[ri].clone();
         let mut pool: Vec<&str> = vocab::room_pool(room.kind).to_vec();
         rng::shuffle(&mut rng, &mut pool);
-        let k = rng.random_range(2..=4usize).min(pool.len());
+        let k = rng.random_range(3..=5usize).min(pool.len());
         for name in pool.into_iter().take(k) {
             let [x0, y0, x1, y1] = room.rect;
             let mut local = [0.0; 2];
             for _ in 0..20 {
-                local = [rng::uniform(&mut rng, x0 + 0.35, x1 - 0.35), rng::uniform(&mut rng, y0 + 0.35, y1 - 0.35)];
+                local = [
+                    rng::uniform(&mut rng, x0 + 0.35, x1 - 0.35),
+                    rng::uniform(&mut rng, y0 + 0.35, y1 - 0.35),
+                ];
                 let clear = b.viewpoints.iter().all(|v| {
                     let d = sub(v.local, local);
                     d[0] * d[0] + d[1] * d[1] > 0.6 * 0.6
@@ -577,7 +643,8 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
     }
     for di in 0..b.doors.len() {
         let d = b.doors[di].clone();
-        b.objects.push(b.make_object(DOOR, d.centre, d.rooms.to_vec()));
+        b.objects
+            .push(b.make_object(DOOR, d.centre, d.rooms.to_vec()));
     }
     b
 }
@@ -586,7 +653,12 @@ impl Building {
     fn make_object(&self, kind: usize, local: [f64; 2], rooms: Vec<usize>) -> Object {
         let w = self.to_world(local);
         let z = self.floor_z + vocab::object_height(OBJECTS[kind]);
-        Object { kind, local, position: [round_to(w[0], 4), round_to(w[1], 4), round_to(z, 4)], rooms }
+        Object {
+            kind,
+            local,
+            position: [round_to(w[0], 4), round_to(w[1], 4), round_to(z, 4)],
+            rooms,
+        }
     }
 
     /// World position `ahead` metres from viewpoint `a` towards `b`, at `z_above_floor`.
@@ -594,7 +666,11 @@ impl Building {
         let (p, q) = (self.viewpoints[a].position, self.viewpoints[b].position);
         let d = [q[0] - p[0], q[1] - p[1]];
         let n = (d[0] * d[0] + d[1] * d[1]).sqrt().max(1e-9);
-        [p[0] + ahead * d[0] / n, p[1] + ahead * d[1] / n, self.floor_z + z_above_floor]
+        [
+            p[0] + ahead * d[0] / n,
+            p[1] + ahead * d[1] / n,
+            self.floor_z + z_above_floor,
+        ]
     }
 }
 

@@ -14,22 +14,40 @@ fn read_json(p: &Path) -> Value {
 }
 
 fn tiny(seed: u64) -> SynthConfig {
-    SynthConfig { dim: 32, ..SynthConfig::tiny(seed) }
+    SynthConfig {
+        dim: 32,
+        ..SynthConfig::tiny(seed)
+    }
 }
 
 #[test]
 fn same_seed_same_bytes_other_seed_differs() {
     let dir = tempfile::tempdir().unwrap();
-    let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
     let sa = generate(&tiny(5), &a).unwrap();
     let sb = generate(&tiny(5), &b).unwrap();
     let sc = generate(&tiny(6), &c).unwrap();
     assert_eq!(sa.files, sb.files);
-    assert_eq!(std::fs::read(a.join("manifest.json")).unwrap(), std::fs::read(b.join("manifest.json")).unwrap());
+    assert_eq!(
+        std::fs::read(a.join("manifest.json")).unwrap(),
+        std::fs::read(b.join("manifest.json")).unwrap()
+    );
     for (rel, _) in &sa.files {
-        assert_eq!(std::fs::read(a.join(rel)).unwrap(), std::fs::read(b.join(rel)).unwrap(), "{rel}");
+        assert_eq!(
+            std::fs::read(a.join(rel)).unwrap(),
+            std::fs::read(b.join(rel)).unwrap(),
+            "{rel}"
+        );
     }
-    let differ = ["features/views.safetensors", "R2R/R2R_train.json", "connectivity/scans.txt"];
+    let differ = [
+        "features/views.safetensors",
+        "R2R/R2R_train.json",
+        "connectivity/scans.txt",
+    ];
     for rel in differ {
         assert_ne!(sa.files.get(rel), sc.files.get(rel), "{rel}");
     }
@@ -48,8 +66,10 @@ fn output_replaces_root_atomically_and_bad_target_leaves_nothing() {
     generate(&tiny(1), &out).unwrap();
     assert!(!out.join("stale.txt").exists());
     assert!(out.join("manifest.json").is_file());
-    let names: Vec<String> =
-        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into()).collect();
+    let names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into())
+        .collect();
     assert_eq!(names, ["synthetic"]);
     // A parent that is a file: error naming the path, nothing left behind.
     let blocker = dir.path().join("file");
@@ -58,8 +78,16 @@ fn output_replaces_root_atomically_and_bad_target_leaves_nothing() {
     assert!(err.to_string().contains("file"), "{err}");
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
     // Invalid configs are refused before writing anything.
-    let bad = SynthConfig { val_unseen_buildings: 12, ..tiny(1) };
-    assert!(generate(&bad, &dir.path().join("x")).unwrap_err().to_string().contains("val_unseen_buildings"));
+    let bad = SynthConfig {
+        val_unseen_buildings: 12,
+        ..tiny(1)
+    };
+    assert!(
+        generate(&bad, &dir.path().join("x"))
+            .unwrap_err()
+            .to_string()
+            .contains("val_unseen_buildings")
+    );
     assert!(!dir.path().join("x").exists());
 }
 
@@ -74,14 +102,23 @@ fn root(seed: u64) -> Root {
     let path = dir.path().join("synthetic");
     let cfg = tiny(seed);
     generate(&cfg, &path).unwrap();
-    Root { _dir: dir, path, cfg }
+    Root {
+        _dir: dir,
+        path,
+        cfg,
+    }
 }
 
 fn load_graphs(root: &Path) -> BTreeMap<String, ScanGraph> {
     let scans = std::fs::read_to_string(root.join("connectivity/scans.txt")).unwrap();
     scans
         .lines()
-        .map(|s| (s.to_string(), ScanGraph::load(&root.join(format!("connectivity/{s}_connectivity.json"))).unwrap()))
+        .map(|s| {
+            (
+                s.to_string(),
+                ScanGraph::load(&root.join(format!("connectivity/{s}_connectivity.json"))).unwrap(),
+            )
+        })
         .collect()
 }
 
@@ -105,9 +142,17 @@ fn connectivity_loads_connected_with_real_looking_poses() {
     }
     // Pose: orthonormal rotation with the camera y axis pointing down, translation = position.
     let scan = graphs.keys().next().unwrap();
-    let items = read_json(&r.path.join(format!("connectivity/{scan}_connectivity.json")));
+    let items = read_json(
+        &r.path
+            .join(format!("connectivity/{scan}_connectivity.json")),
+    );
     for it in items.as_array().unwrap() {
-        let p: Vec<f64> = it["pose"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        let p: Vec<f64> = it["pose"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
         assert_eq!(p.len(), 16);
         assert_eq!(&p[12..], &[0.0, 0.0, 0.0, 1.0]);
         assert_eq!([p[1], p[5], p[9]], [0.0, 0.0, -1.0]);
@@ -134,19 +179,35 @@ fn r2r_splits_are_shortest_paths_with_unique_ids() {
         for it in items {
             let scan = it["scan"].as_str().unwrap().to_string();
             let g = &graphs[&scan];
-            assert!(ids.insert(it["path_id"].as_u64().unwrap()), "duplicate path_id");
-            let path: Vec<&str> = it["path"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+            assert!(
+                ids.insert(it["path_id"].as_u64().unwrap()),
+                "duplicate path_id"
+            );
+            let path: Vec<&str> = it["path"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_str().unwrap())
+                .collect();
             assert!((4..=7).contains(&path.len()), "{path:?}");
             let idx = g.indices_of(&path).unwrap();
-            let len = g.path_length(&idx).expect("consecutive viewpoints are edges");
+            let len = g
+                .path_length(&idx)
+                .expect("consecutive viewpoints are edges");
             let d = g.distances(&BlockedEdges::none());
-            assert!((len - d.distance(idx[0], idx[idx.len() - 1])).abs() < 1e-9, "not a shortest path");
+            assert!(
+                (len - d.distance(idx[0], idx[idx.len() - 1])).abs() < 1e-9,
+                "not a shortest path"
+            );
             assert!((5.0..=20.0).contains(&len));
             assert!((it["distance"].as_f64().unwrap() - len).abs() <= 0.005 + 1e-9);
             let heading = it["heading"].as_f64().unwrap();
             assert!((0.0..std::f64::consts::TAU).contains(&heading));
             assert_eq!(it["instructions"].as_array().unwrap().len(), 3);
-            assert!(seen_paths.insert((scan.clone(), path.join(","))), "path repeated");
+            assert!(
+                seen_paths.insert((scan.clone(), path.join(","))),
+                "path repeated"
+            );
             scans_of.entry(split).or_default().insert(scan);
         }
     }
@@ -186,13 +247,21 @@ fn features_tokenizer_and_block_lists_match_the_annotations() {
                 assert!(g.has_edge(ia, ib));
                 let mut blocked = BlockedEdges::none();
                 blocked.insert(ia, ib);
-                assert!(g.has_path(ia, ib, &blocked), "blockable edge must have a detour");
+                assert!(
+                    g.has_path(ia, ib, &blocked),
+                    "blockable edge must have a detour"
+                );
                 for (here, other) in [(a, b), (b, a)] {
-                    let t = inpaint.tensor(&format!("{scan}_{pid}_{here}_{other}")).unwrap();
+                    let t = inpaint
+                        .tensor(&format!("{scan}_{pid}_{here}_{other}"))
+                        .unwrap();
                     assert_eq!(t.shape(), [36, dim]);
                     let normal = views.tensor(&format!("{scan}_{here}")).unwrap();
                     let changed = (0..36)
-                        .filter(|ix| t.data()[ix * dim * 4..(ix + 1) * dim * 4] != normal.data()[ix * dim * 4..(ix + 1) * dim * 4])
+                        .filter(|ix| {
+                            t.data()[ix * dim * 4..(ix + 1) * dim * 4]
+                                != normal.data()[ix * dim * 4..(ix + 1) * dim * 4]
+                        })
                         .count();
                     assert!((1..=12).contains(&changed), "{changed} views changed");
                     expected += 1;
@@ -201,11 +270,57 @@ fn features_tokenizer_and_block_lists_match_the_annotations() {
         }
     }
     assert_eq!(inpaint.len(), expected);
+    // obvln-uno's step00 list agrees with the generator's own blockable-edge search.
+    let world = World::build(&r.cfg).unwrap();
+    for e in &world.episodes {
+        let b = &world.buildings[e.building];
+        let mine: Vec<Value> = world
+            .blockable_edges(e.building, &e.path)
+            .iter()
+            .map(|&(x, y)| serde_json::json!([b.viewpoints[x].id, b.viewpoints[y].id]))
+            .collect();
+        let theirs = &blocks[&b.scan][e.path_id.to_string()];
+        if mine.is_empty() {
+            assert!(theirs.is_null());
+        } else {
+            assert_eq!(theirs.as_array().unwrap(), &mine);
+        }
+    }
+    // Block-1/2/3 sets: every R2R path has a key; entries are [comb, new_path, original, detailed].
+    for n in 1..=3 {
+        let set = read_json(&r.path.join(format!("R2R-UNO/block_{n}_edge_list.json")));
+        let keys: usize = set
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|m| m.as_object().unwrap().len())
+            .sum();
+        assert_eq!(keys, world.episodes.len());
+        let entries: usize = set
+            .as_object()
+            .unwrap()
+            .values()
+            .flat_map(|m| m.as_object().unwrap().values())
+            .map(|l| {
+                for entry in l.as_array().unwrap() {
+                    assert_eq!(entry.as_array().unwrap().len(), 4);
+                    assert_eq!(entry[0].as_array().unwrap().len(), n);
+                }
+                l.as_array().unwrap().len()
+            })
+            .sum();
+        assert!(entries > 0, "block_{n} is empty");
+    }
     // The tokenizer knows every instruction word.
-    let tok = obvln_data::tokenizer::BertTokenizer::from_file(&r.path.join("tokenizer/tokenizer.json")).unwrap();
+    let tok =
+        obvln_data::tokenizer::BertTokenizer::from_file(&r.path.join("tokenizer/tokenizer.json"))
+            .unwrap();
     let unk = tok.token_to_id("[UNK]").unwrap();
     for split in ["train", "val_seen", "val_unseen"] {
-        for it in read_json(&r.path.join(format!("R2R/R2R_{split}.json"))).as_array().unwrap() {
+        for it in read_json(&r.path.join(format!("R2R/R2R_{split}.json")))
+            .as_array()
+            .unwrap()
+        {
             for ins in it["instructions"].as_array().unwrap() {
                 let ids = tok.encode(ins.as_str().unwrap()).unwrap();
                 assert!(!ids.contains(&unk), "{ins}");
@@ -226,7 +341,10 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// viewpoint within 3 m (shortest-path distance) of the goal, on val_unseen.
 #[test]
 fn scripted_policy_beats_random_walk_on_val_unseen() {
-    let cfg = SynthConfig { val_unseen_paths_per_building: 20, ..SynthConfig::tiny(11) };
+    let cfg = SynthConfig {
+        val_unseen_paths_per_building: 20,
+        ..SynthConfig::tiny(11)
+    };
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("synthetic");
     generate(&cfg, &out).unwrap();
@@ -234,7 +352,9 @@ fn scripted_policy_beats_random_walk_on_val_unseen() {
     let graphs = load_graphs(&out);
     let feats = std::fs::read(out.join("features/views.safetensors")).unwrap();
     let feats = SafeTensors::deserialize(&feats).unwrap();
-    let tok = obvln_data::tokenizer::BertTokenizer::from_file(&out.join("tokenizer/tokenizer.json")).unwrap();
+    let tok =
+        obvln_data::tokenizer::BertTokenizer::from_file(&out.join("tokenizer/tokenizer.json"))
+            .unwrap();
     let dim = cfg.dim;
     let view = |scan: &str, vp: &str, ix: usize| -> Vec<f32> {
         let t = feats.tensor(&format!("{scan}_{vp}")).unwrap();
@@ -251,12 +371,23 @@ fn scripted_policy_beats_random_walk_on_val_unseen() {
         (rng_state % n as u64) as usize
     };
     let (mut scripted_ok, mut random_ok, mut n) = (0, 0, 0);
-    for it in read_json(&out.join("R2R/R2R_val_unseen.json")).as_array().unwrap() {
+    for it in read_json(&out.join("R2R/R2R_val_unseen.json"))
+        .as_array()
+        .unwrap()
+    {
         let scan = it["scan"].as_str().unwrap();
         let g = &graphs[scan];
         let d = g.distances(&BlockedEdges::none());
-        let path: Vec<&str> = it["path"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
-        let (start, goal) = (g.index_of(path[0]).unwrap(), g.index_of(path[path.len() - 1]).unwrap());
+        let path: Vec<&str> = it["path"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap())
+            .collect();
+        let (start, goal) = (
+            g.index_of(path[0]).unwrap(),
+            g.index_of(path[path.len() - 1]).unwrap(),
+        );
         for ins in it["instructions"].as_array().unwrap() {
             let words: Vec<String> = tok.tokens(ins.as_str().unwrap()).unwrap();
             let (moves, _goal) = paths::parse_instruction(&words);
@@ -268,11 +399,15 @@ fn scripted_policy_beats_random_walk_on_val_unseen() {
                     .neighbors(cur)
                     .iter()
                     .map(|&(nb, _)| {
-                        let (h, e) = obvln_graph::heading_elevation(g.position(cur), g.position(nb));
+                        let (h, e) =
+                            obvln_graph::heading_elevation(g.position(cur), g.position(nb));
                         let ix = obvln_synth::view_index(h, e);
                         (dot(&view(scan, g.id(cur), ix), target), nb)
                     })
-                    .fold((f32::NEG_INFINITY, cur), |acc, x| if x.0 > acc.0 { x } else { acc });
+                    .fold(
+                        (f32::NEG_INFINITY, cur),
+                        |acc, x| if x.0 > acc.0 { x } else { acc },
+                    );
                 cur = best.1;
             }
             scripted_ok += usize::from(d.distance(cur, goal) < 3.0);
@@ -301,7 +436,12 @@ fn in_memory_world_matches_files_and_vocab() {
     let seen = world.visible(&b.scan, &vp.id, 12).unwrap();
     assert!(seen.iter().any(|(c, _)| matches!(c, Concept::Room(_))));
     // Embeddings are unit vectors of the configured dimension.
-    for e in world.embeddings.objects.iter().chain(&world.embeddings.rooms) {
+    for e in world
+        .embeddings
+        .objects
+        .iter()
+        .chain(&world.embeddings.rooms)
+    {
         assert_eq!(e.len(), cfg.dim);
         assert!((dot(e, e) - 1.0).abs() < 1e-4);
     }
