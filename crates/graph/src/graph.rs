@@ -269,6 +269,18 @@ impl ScanGraph {
         vps.iter().map(|v| self.index_of(v.as_ref())).collect()
     }
 
+    /// Blocked edges given as viewpoint-id pairs (e.g. an R2R-UNO `comb`); unknown ids are errors.
+    pub fn blocked_from_ids<S: AsRef<str>>(
+        &self,
+        edges: &[(S, S)],
+    ) -> Result<BlockedEdges, GraphError> {
+        let pairs: Result<Vec<_>, _> = edges
+            .iter()
+            .map(|(a, b)| Ok((self.index_of(a.as_ref())?, self.index_of(b.as_ref())?)))
+            .collect();
+        Ok(BlockedEdges::from_pairs(pairs?))
+    }
+
     pub fn id(&self, i: usize) -> &str {
         &self.viewpoints[i].id
     }

@@ -82,6 +82,11 @@ fn unknown_viewpoint_names_scan_and_id() {
     );
     assert_eq!(e.to_string(), "scan toy: unknown viewpoint zzz");
     assert!(g.indices_of(&["a", "nope"]).is_err());
+    assert_eq!(
+        g.blocked_from_ids(&[("b", "a")]).unwrap(),
+        BlockedEdges::from_pairs([(0, 1)])
+    );
+    assert!(g.blocked_from_ids(&[("b", "x")]).is_err());
     assert_eq!(g.indices_of(&["b", "a"]).unwrap(), vec![1, 0]);
 }
 
