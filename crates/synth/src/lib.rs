@@ -295,9 +295,9 @@ impl World {
         let dim = self.config.dim;
         let sigma = f64::from(self.config.noise) / (dim as f64).sqrt();
         let mut r = rng::stream(self.config.seed, "noise", b as u64, v as u64);
-        (0..NUM_VIEWS * dim)
-            .map(|_| (sigma * rng::normal(&mut r)) as f32)
-            .collect()
+        let mut out = vec![0.0; NUM_VIEWS * dim];
+        rng::fill_normal(&mut r, &mut out, sigma);
+        out
     }
 
     /// The 36 × dim features of viewpoint `v` of building `b` (row-major, view order).

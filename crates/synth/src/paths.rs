@@ -79,8 +79,8 @@ pub fn candidate_paths(b: &Building, rng: &mut ChaCha8Rng) -> Vec<Vec<usize>> {
     let mut out = Vec::new();
     for s in 0..n {
         let (dist, prev) = dijkstra(b, s);
-        for g in s + 1..n {
-            if !(MIN_LENGTH..=MAX_LENGTH).contains(&dist[g]) {
+        for (g, d) in dist.iter().enumerate().skip(s + 1) {
+            if !(MIN_LENGTH..=MAX_LENGTH).contains(d) {
                 continue;
             }
             let path = reconstruct(&prev, s, g);

@@ -38,6 +38,20 @@ pub fn normal(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// Fills `out` with independent N(0, sigma²) samples (Box–Muller, both outputs of each pair).
+pub fn fill_normal(rng: &mut ChaCha8Rng, out: &mut [f32], sigma: f64) {
+    for pair in out.chunks_mut(2) {
+        let u1: f64 = 1.0 - rng.random::<f64>();
+        let u2: f64 = rng.random::<f64>();
+        let r = sigma * (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        pair[0] = (r * c) as f32;
+        if let Some(x) = pair.get_mut(1) {
+            *x = (r * s) as f32;
+        }
+    }
+}
+
 /// A random unit vector of `dim` f32 values.
 pub fn unit_vector(rng: &mut ChaCha8Rng, dim: usize) -> Vec<f32> {
     let v: Vec<f64> = (0..dim).map(|_| normal(rng)).collect();

@@ -6,6 +6,9 @@ use obvln_uno::{Fidelity, UnoInput};
 
 use crate::SynthError;
 
+/// Per R2R path: scan, path_id and its blockable edges as viewpoint-id pairs.
+pub type BlockableEdges = Vec<(String, i64, Vec<(String, String)>)>;
+
 fn uno_err(path: &Path, e: impl std::fmt::Display) -> SynthError {
     SynthError::Output {
         path: path.to_path_buf(),
@@ -17,9 +20,7 @@ fn uno_err(path: &Path, e: impl std::fmt::Display) -> SynthError {
 /// `R2R-UNO/block_edge_list.json` (step00) and `R2R-UNO/block_{1,2,3}_edge_list.json`
 /// (`get_block_data.py --nums n`, [`Fidelity::Reference`]), and returns per R2R path (scan,
 /// path_id) its blockable edges as viewpoint ids.
-pub fn write_block_sets(
-    root: &Path,
-) -> Result<Vec<(String, i64, Vec<(String, String)>)>, SynthError> {
+pub fn write_block_sets(root: &Path) -> Result<BlockableEdges, SynthError> {
     let input = UnoInput::load(root).map_err(|e| uno_err(root, e))?;
     let dir = root.join("R2R-UNO");
     let lists = obvln_uno::block_edge_list(&input);

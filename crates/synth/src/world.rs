@@ -487,7 +487,7 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
             chosen.push(w);
         }
     }
-    chosen.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+    chosen.sort_by_key(|w| (w.0, w.1));
 
     let rotation = rng::uniform(&mut rng, 0.0, TAU);
     let offset = [
@@ -715,18 +715,93 @@ mod tests {
         }
     }
 
+    /// Two 4 m × 4 m rooms side by side (kitchen | bedroom), a door at local (4, 2), one sofa.
+    fn two_rooms() -> Building {
+        let vp = |local: [f64; 2], rooms: Vec<usize>, door: Option<usize>| Viewpoint {
+            id: String::new(),
+            local,
+            position: [local[0], local[1], 1.5],
+            yaw: 0.0,
+            height: 1.5,
+            rooms,
+            door,
+        };
+        Building {
+            scan: "test".into(),
+            rooms: vec![
+                Room {
+                    kind: 0,
+                    rect: [0.0, 0.0, 4.0, 4.0],
+                },
+                Room {
+                    kind: 1,
+                    rect: [4.0, 0.0, 8.0, 4.0],
+                },
+            ],
+            doors: vec![Door {
+                rooms: [0, 1],
+                centre: [4.0, 2.0],
+                tangent: [0.0, 1.0],
+                normal: [1.0, 0.0],
+                viewpoint: 1,
+            }],
+            viewpoints: vec![
+                vp([2.0, 1.0], vec![0], None),
+                vp([4.0, 2.0], vec![0, 1], Some(0)),
+            ],
+            objects: vec![Object {
+                kind: 0,
+                local: [2.0, 3.0],
+                position: [2.0, 3.0, 0.5],
+                rooms: vec![0],
+            }],
+            neighbors: vec![vec![1], vec![0]],
+            rotation: 0.0,
+            offset: [0.0, 0.0],
+            floor_z: 0.0,
+        }
+    }
+
     #[test]
     fn walls_block_sight_and_doors_let_it_through() {
-        let b = generate_building(3, 0, &[]);
-        let d = &b.doors[0];
-        let (ra, rb) = (d.rooms[0], d.rooms[1]);
-        let before = [d.centre[0] - d.normal[0], d.centre[1] - d.normal[1]];
-        let after = [d.centre[0] + d.normal[0], d.centre[1] + d.normal[1]];
-        assert!(b.sees(before, &[ra], after, &[rb]));
-        // Shifted 2 m along the wall, the same segment hits the wall instead of the opening.
-        let shift = [2.0 * d.tangent[0], 2.0 * d.tangent[1]];
-        let before2 = [before[0] + shift[0], before[1] + shift[1]];
-        let after2 = [after[0] + shift[0], after[1] + shift[1]];
-        assert!(!b.sees(before2, &[ra], after2, &[rb]) || b.doors.len() > 1);
+        let b = two_rooms();
+        assert!(b.sees([3.0, 2.0], &[0], [5.0, 2.0], &[1]));
+        // Crosses the wall x = 4 at y = 0.5, outside the opening y ∈ [1.55, 2.45].
+        assert!(!b.sees([3.0, 0.5], &[0], [5.0, 0.5], &[1]));
+        // Crosses at y = 2.0, through the opening.
+        assert!(b.sees([3.0, 3.5], &[0], [5.0, 0.5], &[1]));
+        assert!(b.sees([1.0, 0.5], &[0], [3.0, 3.5], &[0]));
+    }
+
+    #[test]
+    fn view_concepts_follow_the_saliency_formula() {
+        let b = two_rooms();
+        // Sofa seen from (2, 1, 1.5) at (2, 3, 0.5): heading 0, elevation −26.565°, distance √5.
+        let sofa = |ix: usize| {
+            b.view_concepts(0, ix)
+                .iter()
+                .find(|c| c.0 == Concept::Object(0))
+                .map_or(0.0, |c| c.1)
+        };
+        // View 12 (0°, 0°): exp(−(26.565/25)²)/√5 = 0.144592.
+        assert!((sofa(12) - 0.144592).abs() < 1e-5, "{}", sofa(12));
+        // View 0 (0°, −30°): exp(−(3.435/25)²)/√5 = 0.438850.
+        assert!((sofa(0) - 0.438850).abs() < 1e-5, "{}", sofa(0));
+        // View 13 (30°, 0°): exp(−(30² + 26.565²)/25²)/√5 = 0.034258.
+        assert!((sofa(13) - 0.034258).abs() < 1e-5, "{}", sofa(13));
+        // View 18 (180°) does not see it; the own room (kitchen) weighs 0.5 in every view.
+        assert_eq!(sofa(18), 0.0);
+        let room = |ix: usize, k: usize| {
+            b.view_concepts(0, ix)
+                .iter()
+                .find(|c| c.0 == Concept::Room(k))
+                .map_or(0.0, |c| c.1)
+        };
+        assert_eq!(room(18, 0), 0.5);
+        // Door centre (4, 2, 1.0) from (2, 1, 1.5): heading 63.435°, elevation −12.604°, distance
+        // 2.29129; in view 14 (60°, 0°) the bedroom weighs exp(−(3.435² + 12.604²)/25²)·1.5/2.29129
+        // = 0.498217.
+        assert!((room(14, 1) - 0.498217).abs() < 1e-5, "{}", room(14, 1));
+        assert_eq!(room(18, 1), 0.0);
     }
 }

@@ -36,7 +36,7 @@ fn same_seed_same_bytes_other_seed_differs() {
         std::fs::read(a.join("manifest.json")).unwrap(),
         std::fs::read(b.join("manifest.json")).unwrap()
     );
-    for (rel, _) in &sa.files {
+    for rel in sa.files.keys() {
         assert_eq!(
             std::fs::read(a.join(rel)).unwrap(),
             std::fs::read(b.join(rel)).unwrap(),
