@@ -4,7 +4,20 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod candidates;
+#[cfg(feature = "model")]
+mod eval;
+#[cfg(feature = "model")]
+mod export;
+mod features;
+#[cfg(feature = "model")]
+mod parity;
+#[cfg(feature = "model")]
+mod plot;
+mod synth;
+mod uno;
+
 #[derive(Parser)]
 #[command(name = "cargo xtask", about = "obvln-rs tasks: data preparation, evaluation, export, benchmarks")]
 struct Cli {
@@ -18,6 +31,23 @@ enum Command {
     DataDir,
     /// Write DUET's scanvp_candview_relangles.json (candidate views) from connectivity alone.
     Candidates(candidates::CandidatesArgs),
+    /// Generate R2R-UNO block_edge_list.json and block_{1,2,3}_edge_list.json; print Table 1.
+    Uno(uno::UnoArgs),
+    /// Benchmarks on the real data (`bench uno`).
+    Bench(bench::BenchArgs),
+    /// Run a model on a parity fixture dir and compare with reference outputs.
+    #[cfg(feature = "model")]
+    Parity(parity::ParityArgs),
+    /// Evaluate checkpoints on R2R and R2R-UNO Block-1/2/3 (Table 2 layout, JSON, PNG plots).
+    #[cfg(feature = "model")]
+    Eval(eval::EvalArgs),
+    /// Write a trained model in the official key layout (safetensors).
+    #[cfg(feature = "model")]
+    Export(export::ExportArgs),
+    /// Import the official HDF5 view/inpaint features into safetensors (`features import`, `info`).
+    Features(features::FeaturesArgs),
+    /// Generate the synthetic world (data root for the demo and tests).
+    Synth(synth::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -37,5 +67,15 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Candidates(args) => candidates::run(args),
+        Command::Uno(args) => uno::run(args),
+        Command::Bench(args) => bench::run(args),
+        #[cfg(feature = "model")]
+        Command::Parity(args) => parity::run(args),
+        #[cfg(feature = "model")]
+        Command::Eval(args) => eval::run(args),
+        #[cfg(feature = "model")]
+        Command::Export(args) => export::run(args),
+        Command::Synth(args) => synth::run(args),
+        Command::Features(args) => features::run(args),
     }
 }
