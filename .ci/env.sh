@@ -7,3 +7,5 @@ export LD_LIBRARY_PATH="$LIBTORCH/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$OBVLN_CACHE/target}"
 # The feature set CI builds (one build: flex + libtorch + HDF5 import).
 export OBVLN_FEATURES="${OBVLN_FEATURES:-tch,hdf5}"
+# `cargo xtask` in this environment builds the same feature set as everything else here.
+export CARGO_ALIAS_XTASK="run --package xtask --features $OBVLN_FEATURES --"
