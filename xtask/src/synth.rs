@@ -30,7 +30,7 @@ pub struct Args {
     pub dim: usize,
     /// Norm of the Gaussian noise added to each view feature.
     #[arg(long, default_value_t = SynthConfig::default().noise)]
-    pub noise: f32,
+    pub noise: f64,
     /// Skip the R2R-UNO block sets and inpainted features.
     #[arg(long)]
     pub no_obstructions: bool,

@@ -45,7 +45,7 @@ pub struct SynthConfig {
     /// Feature dimension per view (768 like the ViT-B/16 features).
     pub dim: usize,
     /// Norm of the Gaussian noise vector added to every view feature.
-    pub noise: f32,
+    pub noise: f64,
     /// Generate R2R-UNO block sets and inpainted features.
     pub obstructions: bool,
 }
@@ -293,7 +293,7 @@ impl World {
 
     fn noise(&self, b: usize, v: usize) -> Vec<f32> {
         let dim = self.config.dim;
-        let sigma = f64::from(self.config.noise) / (dim as f64).sqrt();
+        let sigma = self.config.noise / (dim as f64).sqrt();
         let mut r = rng::stream(self.config.seed, "noise", b as u64, v as u64);
         let mut out = vec![0.0; NUM_VIEWS * dim];
         rng::fill_normal(&mut r, &mut out, sigma);

@@ -222,6 +222,7 @@ pub fn instruction(
         let room = vocab::ROOM_TYPES[b.rooms[start.rooms[0]].kind];
         exit = Some(pick(rng, vocab::EXIT).replace("{R}", room));
     }
+    let mut previous: Option<Concept> = None;
     for i in 1..path.len() {
         let ranked = landmarks(b, concepts, path[i - 1], path[i]);
         let best = ranked.first().map_or(0.0, |x| x.1);
@@ -234,9 +235,17 @@ pub fn instruction(
             // No distinctive landmark: name the least ambiguous one.
             ranked.first().map(|x| x.0)
         } else {
-            Some(good[rng.random_range(0..good.len())])
+            // Prefer a landmark other than the previous one when there is a choice.
+            let fresh: Vec<Concept> = good
+                .iter()
+                .copied()
+                .filter(|c| Some(*c) != previous)
+                .collect();
+            let pool = if fresh.is_empty() { &good } else { &fresh };
+            Some(pool[rng.random_range(0..pool.len())])
         };
         let Some(concept) = concept else { continue };
+        previous = Some(concept);
         let t = if i == 1 {
             None
         } else {
