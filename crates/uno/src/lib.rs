@@ -6,11 +6,13 @@
 //! ([`Fidelity::Paper`]). Output files: [`write_edge_list_json`], [`write_block_json`] (byte-identical
 //! to the reference's `json.dump(..., indent=4, sort_keys=True)`); statistics: [`block_stats`], [`table1`].
 
+mod bench;
 mod error;
 mod generate;
 mod input;
 mod output;
 
+pub use bench::{BenchReport, bench};
 pub use error::UnoError;
 pub use generate::{
     BlockSet, Entry, Fidelity, block_edge_list, generate, generate_with_progress, length_limit,

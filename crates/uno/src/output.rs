@@ -3,8 +3,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use rayon::prelude::*;
 use serde::Serialize;
-use serde::ser::{SerializeMap, SerializeSeq, Serializer};
 
 use crate::{BlockSet, UnoError, UnoInput};
 use obvln_graph::ScanGraph;
@@ -20,12 +20,12 @@ pub enum KeyOrder {
     Lexicographic,
 }
 
-/// `{scan: {path_id: [k indices into paths]}}`.
+/// `{scan: [(path_id, index into input.paths)]}` for the kept paths, keys in `order`.
 fn grouped(
     input: &UnoInput,
     keep: impl Fn(usize) -> bool,
     order: KeyOrder,
-) -> BTreeMap<&str, Vec<(i64, usize)>> {
+) -> Vec<(&str, Vec<(i64, usize)>)> {
     let mut m: BTreeMap<&str, Vec<(i64, usize)>> = BTreeMap::new();
     for (k, p) in input.paths.iter().enumerate() {
         if keep(k) {
@@ -38,197 +38,190 @@ fn grouped(
             KeyOrder::Lexicographic => v.sort_by_key(|&(id, _)| id.to_string()),
         }
     }
-    m
+    m.into_iter().collect()
 }
 
-struct Ids<'a>(&'a ScanGraph, &'a [usize]);
-impl Serialize for Ids<'_> {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let mut seq = s.serialize_seq(Some(self.1.len()))?;
-        for &i in self.1 {
-            seq.serialize_element(self.0.id(i))?;
+/// A JSON writer producing exactly Python's `json.dump(obj, f, indent=4)` (pretty) or
+/// `json.dumps(obj, separators=(",", ":"))` (compact), `ensure_ascii` escaping included.
+struct Json {
+    buf: Vec<u8>,
+    pretty: bool,
+}
+
+impl Json {
+    fn newline(&mut self, level: usize) {
+        if self.pretty {
+            self.buf.push(b'\n');
+            self.buf.resize(self.buf.len() + 4 * level, b' ');
         }
-        seq.end()
+    }
+
+    fn string(&mut self, s: &str) {
+        self.buf.push(b'"');
+        if s.bytes()
+            .all(|b| (0x20..0x7f).contains(&b) && b != b'"' && b != b'\\')
+        {
+            self.buf.extend_from_slice(s.as_bytes());
+        } else {
+            for c in s.chars() {
+                match c {
+                    '"' => self.buf.extend_from_slice(b"\\\""),
+                    '\\' => self.buf.extend_from_slice(b"\\\\"),
+                    '\n' => self.buf.extend_from_slice(b"\\n"),
+                    '\r' => self.buf.extend_from_slice(b"\\r"),
+                    '\t' => self.buf.extend_from_slice(b"\\t"),
+                    '\u{8}' => self.buf.extend_from_slice(b"\\b"),
+                    '\u{c}' => self.buf.extend_from_slice(b"\\f"),
+                    c if (' '..='~').contains(&c) => self.buf.push(c as u8),
+                    c => {
+                        let mut units = [0u16; 2];
+                        for u in c.encode_utf16(&mut units) {
+                            self.buf.extend_from_slice(format!("\\u{u:04x}").as_bytes());
+                        }
+                    }
+                }
+            }
+        }
+        self.buf.push(b'"');
+    }
+
+    fn key(&mut self, level: usize, first: bool, k: &str) {
+        if !first {
+            self.buf.push(b',');
+        }
+        self.newline(level);
+        self.string(k);
+        self.buf
+            .extend_from_slice(if self.pretty { b": " } else { b":" });
+    }
+
+    /// A list whose items are written by `item` (called with the item's level).
+    fn list<T>(&mut self, level: usize, items: &[T], mut item: impl FnMut(&mut Self, &T, usize)) {
+        if items.is_empty() {
+            self.buf.extend_from_slice(b"[]");
+            return;
+        }
+        self.buf.push(b'[');
+        for (k, x) in items.iter().enumerate() {
+            if k > 0 {
+                self.buf.push(b',');
+            }
+            self.newline(level + 1);
+            item(self, x, level + 1);
+        }
+        self.newline(level);
+        self.buf.push(b']');
+    }
+
+    fn ids(&mut self, level: usize, g: &ScanGraph, ids: &[usize]) {
+        self.list(level, ids, |w, &i, _| w.string(g.id(i)));
+    }
+
+    fn edges(&mut self, level: usize, g: &ScanGraph, edges: &[(usize, usize)]) {
+        self.list(level, edges, |w, &(a, b), l| w.ids(l, g, &[a, b]));
     }
 }
 
-struct Edges<'a>(&'a ScanGraph, &'a [(usize, usize)]);
-impl Serialize for Edges<'_> {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let mut seq = s.serialize_seq(Some(self.1.len()))?;
-        for &(a, b) in self.1 {
-            seq.serialize_element(&[self.0.id(a), self.0.id(b)])?;
-        }
-        seq.end()
-    }
-}
-
-/// `block_{x}_edge_list.json` content.
-struct BlockJson<'a> {
-    input: &'a UnoInput,
-    set: &'a BlockSet,
+/// `{scan: {path_id: value}}` with one chunk per scan written in parallel by `value`.
+fn write_nested(
+    input: &UnoInput,
+    keep: impl Fn(usize) -> bool,
     order: KeyOrder,
-}
-
-impl Serialize for BlockJson<'_> {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let groups = grouped(self.input, |_| true, self.order);
-        let mut top = s.serialize_map(Some(groups.len()))?;
-        for (scan, ids) in &groups {
-            top.serialize_entry(
-                scan,
-                &ScanBlocks {
-                    input: self.input,
-                    set: self.set,
-                    ids,
-                },
-            )?;
-        }
-        top.end()
+    pretty: bool,
+    value: impl Fn(&mut Json, usize, &ScanGraph, usize) + Sync,
+) -> Vec<u8> {
+    let groups = grouped(input, keep, order);
+    if groups.is_empty() {
+        return b"{}".to_vec();
     }
-}
-
-struct ScanBlocks<'a> {
-    input: &'a UnoInput,
-    set: &'a BlockSet,
-    ids: &'a [(i64, usize)],
-}
-
-impl Serialize for ScanBlocks<'_> {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let mut m = s.serialize_map(Some(self.ids.len()))?;
-        for &(id, k) in self.ids {
-            m.serialize_entry(
-                &id.to_string(),
-                &PathBlocks {
-                    g: &self.input.paths[k].graph,
-                    entries: &self.set.per_path[k],
-                },
-            )?;
-        }
-        m.end()
+    let chunks: Vec<Vec<u8>> = groups
+        .par_iter()
+        .enumerate()
+        .map(|(n, (scan, ids))| {
+            let mut w = Json {
+                buf: Vec::with_capacity(64 * 1024),
+                pretty,
+            };
+            w.key(1, n == 0, scan);
+            w.buf.push(b'{');
+            for (k, &(id, p)) in ids.iter().enumerate() {
+                w.key(2, k == 0, &id.to_string());
+                value(&mut w, 2, &input.paths[p].graph, p);
+            }
+            w.newline(1);
+            w.buf.push(b'}');
+            w.buf
+        })
+        .collect();
+    let mut out = Vec::with_capacity(chunks.iter().map(Vec::len).sum::<usize>() + 4);
+    out.push(b'{');
+    for c in &chunks {
+        out.extend_from_slice(c);
     }
-}
-
-struct PathBlocks<'a> {
-    g: &'a ScanGraph,
-    entries: &'a [crate::Entry],
-}
-
-impl Serialize for PathBlocks<'_> {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let mut seq = s.serialize_seq(Some(self.entries.len()))?;
-        for e in self.entries {
-            seq.serialize_element(&(
-                Edges(self.g, &e.comb),
-                Ids(self.g, &e.new_path),
-                Ids(self.g, &e.original_path),
-                Ids(self.g, &e.detailed_path),
-            ))?;
-        }
-        seq.end()
-    }
-}
-
-/// `block_edge_list.json` content (only paths with at least one edge).
-struct EdgeListJson<'a> {
-    input: &'a UnoInput,
-    lists: &'a [Vec<(usize, usize)>],
-    order: KeyOrder,
-}
-
-impl Serialize for EdgeListJson<'_> {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let groups = grouped(self.input, |k| !self.lists[k].is_empty(), self.order);
-        let mut top = s.serialize_map(Some(groups.len()))?;
-        for (scan, ids) in &groups {
-            let inner: Vec<(String, Edges)> = ids
-                .iter()
-                .map(|&(id, k)| {
-                    (
-                        id.to_string(),
-                        Edges(&self.input.paths[k].graph, &self.lists[k]),
-                    )
-                })
-                .collect();
-            top.serialize_entry(scan, &OrderedMap(&inner))?;
-        }
-        top.end()
-    }
-}
-
-struct OrderedMap<'a, V>(&'a [(String, V)]);
-impl<V: Serialize> Serialize for OrderedMap<'_, V> {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let mut m = s.serialize_map(Some(self.0.len()))?;
-        for (k, v) in self.0 {
-            m.serialize_entry(k, v)?;
-        }
-        m.end()
-    }
-}
-
-fn to_bytes<T: Serialize>(value: &T, pretty: bool) -> Vec<u8> {
-    let mut buf = Vec::with_capacity(1 << 20);
     if pretty {
-        let fmt = serde_json::ser::PrettyFormatter::with_indent(b"    ");
-        let mut ser = serde_json::Serializer::with_formatter(&mut buf, fmt);
-        value
-            .serialize(&mut ser)
-            .expect("in-memory JSON serialization cannot fail");
-    } else {
-        serde_json::to_writer(&mut buf, value).expect("in-memory JSON serialization cannot fail");
+        out.push(b'\n');
     }
-    buf
+    out.push(b'}');
+    out
+}
+
+fn block_json(input: &UnoInput, set: &BlockSet, order: KeyOrder, pretty: bool) -> Vec<u8> {
+    write_nested(
+        input,
+        |_| true,
+        order,
+        pretty,
+        |w, level, g, p| {
+            w.list(level, &set.per_path[p], |w, e, l| {
+                w.buf.push(b'[');
+                w.newline(l + 1);
+                w.edges(l + 1, g, &e.comb);
+                for ids in [&e.new_path, &e.original_path, &e.detailed_path] {
+                    w.buf.push(b',');
+                    w.newline(l + 1);
+                    w.ids(l + 1, g, ids);
+                }
+                w.newline(l);
+                w.buf.push(b']');
+            })
+        },
+    )
+}
+
+fn edge_list_json(
+    input: &UnoInput,
+    lists: &[Vec<(usize, usize)>],
+    order: KeyOrder,
+    pretty: bool,
+) -> Vec<u8> {
+    write_nested(
+        input,
+        |k| !lists[k].is_empty(),
+        order,
+        pretty,
+        |w, level, g, p| w.edges(level, g, &lists[p]),
+    )
 }
 
 /// The bytes the reference writes for `block_{x}_edge_list.json`
 /// (`json.dump(block_list, f, indent=4, sort_keys=True)`, int path_id keys, no trailing newline).
 pub fn block_json_bytes(input: &UnoInput, set: &BlockSet) -> Vec<u8> {
-    to_bytes(
-        &BlockJson {
-            input,
-            set,
-            order: KeyOrder::Numeric,
-        },
-        true,
-    )
+    block_json(input, set, KeyOrder::Numeric, true)
 }
 
 /// Canonical form `json.dumps(obj, sort_keys=True, separators=(",", ":"))` of the same file.
 pub fn block_json_canonical(input: &UnoInput, set: &BlockSet) -> Vec<u8> {
-    to_bytes(
-        &BlockJson {
-            input,
-            set,
-            order: KeyOrder::Lexicographic,
-        },
-        false,
-    )
+    block_json(input, set, KeyOrder::Lexicographic, false)
 }
 
 /// The bytes the reference writes for `block_edge_list.json`.
 pub fn edge_list_json_bytes(input: &UnoInput, lists: &[Vec<(usize, usize)>]) -> Vec<u8> {
-    to_bytes(
-        &EdgeListJson {
-            input,
-            lists,
-            order: KeyOrder::Numeric,
-        },
-        true,
-    )
+    edge_list_json(input, lists, KeyOrder::Numeric, true)
 }
 
 /// Canonical form of `block_edge_list.json`.
 pub fn edge_list_json_canonical(input: &UnoInput, lists: &[Vec<(usize, usize)>]) -> Vec<u8> {
-    to_bytes(
-        &EdgeListJson {
-            input,
-            lists,
-            order: KeyOrder::Lexicographic,
-        },
-        false,
-    )
+    edge_list_json(input, lists, KeyOrder::Lexicographic, false)
 }
 
 /// Writes `block_{x}_edge_list.json` atomically.
@@ -331,4 +324,23 @@ pub fn table1(stats: &[BlockStats]) -> String {
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Json;
+
+    #[test]
+    fn strings_escaped_like_python_ensure_ascii() {
+        // json.dumps("é\"\\\n\x7f😀\x01ab") in Python 3
+        let mut w = Json {
+            buf: Vec::new(),
+            pretty: false,
+        };
+        w.string("é\"\\\n\u{7f}😀\u{1}ab");
+        assert_eq!(
+            String::from_utf8(w.buf).unwrap(),
+            r#""\u00e9\"\\\n\u007f\ud83d\ude00\u0001ab""#
+        );
+    }
 }

@@ -4,8 +4,8 @@
 use std::sync::OnceLock;
 
 use obvln_uno::{
-    Fidelity, UnoInput, block_edge_list, block_json_bytes, block_json_canonical, block_stats,
-    edge_list_json_bytes, edge_list_json_canonical, generate,
+    BlockSet, Fidelity, UnoInput, block_edge_list, block_json_bytes, block_json_canonical,
+    block_stats, edge_list_json_bytes, edge_list_json_canonical, generate,
 };
 use serde_json::Value;
 use sha2::{Digest, Sha256};
@@ -38,6 +38,21 @@ fn input() -> Option<&'static UnoInput> {
 }
 
 const SAMPLES: [&str; 3] = ["8194nk5LbLH", "s8pcmisQ38h", "X7HyMhZNoso"];
+
+/// The input restricted to one scan's paths, and their indices in the full input.
+fn sub_input(input: &UnoInput, scan: &str) -> (UnoInput, Vec<usize>) {
+    let keep: Vec<usize> = (0..input.paths.len())
+        .filter(|&k| input.paths[k].scan == scan)
+        .collect();
+    let paths = keep.iter().map(|&k| input.paths[k].clone()).collect();
+    (
+        UnoInput {
+            graphs: input.graphs.clone(),
+            paths,
+        },
+        keep,
+    )
+}
 
 fn canonical(v: &Value) -> String {
     match v {
@@ -101,8 +116,11 @@ fn block_edge_list_matches_reference() {
     let bytes = edge_list_json_bytes(input, &lists);
     assert_eq!(bytes.len() as u64, want["bytes_on_disk"].as_u64().unwrap());
     assert_eq!(hex(&bytes), want["file_sha256"].as_str().unwrap());
-    let parsed: Value = serde_json::from_slice(&canon).unwrap();
     for scan in SAMPLES {
+        let (sub, keep) = sub_input(input, scan);
+        let sub_lists: Vec<_> = keep.iter().map(|&k| lists[k].clone()).collect();
+        let parsed: Value =
+            serde_json::from_slice(&edge_list_json_canonical(&sub, &sub_lists)).unwrap();
         assert_eq!(
             parsed[scan],
             fixture(&format!("sample_{scan}.json"))["block_edge_list"],
@@ -153,8 +171,13 @@ fn check_block(nums: usize) {
     assert_eq!(bytes.len() as u64, want["bytes_on_disk"].as_u64().unwrap());
     assert_eq!(hex(&bytes), want["file_sha256"].as_str().unwrap());
     // Full entries of the sample scans, compared as parsed JSON (explicit diff on failure).
-    let parsed: Value = serde_json::from_slice(&canon).unwrap();
     for scan in SAMPLES {
+        let (sub, keep) = sub_input(input, scan);
+        let sub_set = BlockSet {
+            per_path: keep.iter().map(|&k| set.per_path[k].clone()).collect(),
+            ..set.clone()
+        };
+        let parsed: Value = serde_json::from_slice(&block_json_canonical(&sub, &sub_set)).unwrap();
         let sample = fixture(&format!("sample_{scan}.json"));
         assert_eq!(
             parsed[scan],
