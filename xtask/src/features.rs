@@ -85,11 +85,19 @@ fn import(a: ImportArgs) -> anyhow::Result<()> {
     let kind: FeatureKind = a.kind.parse().map_err(anyhow::Error::msg)?;
     let expected_keys = match (&a.connectivity, kind) {
         (Some(conn), FeatureKind::Views) => Some(expected_view_keys(conn)?),
-        (Some(_), FeatureKind::Inpaint) => anyhow::bail!("--connectivity only applies to --kind views"),
+        (Some(_), FeatureKind::Inpaint) => {
+            anyhow::bail!("--connectivity only applies to --kind views")
+        }
         (None, _) => None,
     };
-    let opts = ImportOptions { dim: a.dim, kind, expected_keys, progress: true };
-    let rep = import_hdf5(&a.hdf5, &a.out, &opts).with_context(|| format!("importing {}", a.hdf5.display()))?;
+    let opts = ImportOptions {
+        dim: a.dim,
+        kind,
+        expected_keys,
+        progress: true,
+    };
+    let rep = import_hdf5(&a.hdf5, &a.out, &opts)
+        .with_context(|| format!("importing {}", a.hdf5.display()))?;
     println!(
         "{}: {} keys, source widths {:?}, kept {} columns as f32 -> {}",
         a.hdf5.display(),
