@@ -1,1 +1,67 @@
-fn main() {}
+//! `train --config configs/duet_obvln.toml [--resume]`: fine-tune DUET with ObVLN.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Parser;
+
+#[derive(Parser)]
+#[command(name = "train", about = "Fine-tune DUET on R2R + R2R-UNO (Basic, +OE, +ObVLN)")]
+struct Cli {
+    /// TOML configuration (see configs/).
+    #[arg(long)]
+    config: PathBuf,
+    /// Continue from <runs_dir>/<name>/checkpoints/latest.
+    #[arg(long)]
+    resume: bool,
+    /// Override `device` (cpu, tch-cpu, tch-cuda:N).
+    #[arg(long)]
+    device: Option<String>,
+    /// Override `train.iterations`.
+    #[arg(long)]
+    iterations: Option<u64>,
+    /// Override `name` (the run directory).
+    #[arg(long)]
+    name: Option<String>,
+    /// Override `seed`.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Stop after this many iterations in this process (resume later with --resume).
+    #[arg(long)]
+    stop_after: Option<u64>,
+    /// Hide the progress bar.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let mut cfg = train::Config::load(&cli.config)?;
+    if let Some(d) = cli.device {
+        cfg.device = d;
+    }
+    if let Some(n) = cli.iterations {
+        cfg.train.iterations = n;
+    }
+    if let Some(n) = cli.name {
+        cfg.name = n;
+    }
+    if let Some(s) = cli.seed {
+        cfg.seed = s;
+    }
+    cfg.validate(&cli.config)?;
+    let opts = train::RunOptions { resume: cli.resume, stop_after: cli.stop_after, inject_nan_at: None, progress: !cli.no_progress };
+    let state = train::run(&cfg, &opts)?;
+    tracing::info!(step = state.step, run = %cfg.run_dir().display(), "done");
+    for (k, (spl, step)) in &state.best {
+        println!("best {k}: SPL {spl:.2} at iteration {step}");
+    }
+    Ok(())
+}

@@ -1,0 +1,442 @@
+//! ObVLN training (DUET fine-tuning on R2R + R2R-UNO): config, data, the training iteration,
+//! evaluation and checkpoints. The binary `train` is a thin CLI over [`run`].
+
+pub mod checkpoint;
+pub mod config;
+pub mod data;
+pub mod eval;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor};
+use obvln_agent::params::{clip_grad_norm, stable_param_ids};
+use obvln_agent::{AgentConfig, Feedback, GraphMode, Strategy, rollout};
+use obvln_duet::{DuetConfig, GlocalTextPathNavCMT};
+use obvln_env::{EnvConfig, Episode, NavEnv};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::json;
+
+pub use checkpoint::TrainState;
+pub use config::{Config, DeviceSpec};
+use data::{Data, TrainItem, block_episode, epoch_order, r2r_episode};
+pub use eval::{SetMetrics, evaluate};
+
+/// Options that are not part of the experiment (CLI / tests).
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Continue from `<run>/checkpoints/latest`.
+    pub resume: bool,
+    /// Stop after this many iterations in this process (the schedule still uses `train.iterations`).
+    pub stop_after: Option<u64>,
+    /// Test hook: the loss of this (0-based) iteration is replaced by NaN.
+    pub inject_nan_at: Option<u64>,
+    /// Show the progress bar.
+    pub progress: bool,
+}
+
+/// The model configuration for `cfg`, sized to the data (vocabulary, feature width).
+pub fn model_config(cfg: &Config, vocab_size: usize, feature_dim: usize) -> DuetConfig {
+    let mut m = match cfg.model.preset.as_str() {
+        "tiny" => DuetConfig::tiny(),
+        _ => DuetConfig::base(),
+    };
+    m.vocab_size = vocab_size;
+    m.image_feat_size = feature_dim;
+    m.max_position_embeddings = m.max_position_embeddings.max(cfg.data.max_instr_len);
+    m.max_action_steps = m.max_action_steps.max(cfg.agent.max_action_len + 1);
+    let o = &cfg.model;
+    if let Some(v) = o.hidden_size {
+        m.hidden_size = v;
+    }
+    if let Some(v) = o.num_attention_heads {
+        m.num_attention_heads = v;
+    }
+    if let Some(v) = o.intermediate_size {
+        m.intermediate_size = v;
+    }
+    if let Some(v) = o.num_l_layers {
+        m.num_l_layers = v;
+    }
+    if let Some(v) = o.num_pano_layers {
+        m.num_pano_layers = v;
+    }
+    if let Some(v) = o.num_x_layers {
+        m.num_x_layers = v;
+    }
+    if let Some(v) = o.feat_dropout {
+        m.feat_dropout = v;
+    }
+    if let Some(v) = o.dropout {
+        m.hidden_dropout_prob = v;
+        m.attention_probs_dropout_prob = v;
+    }
+    m
+}
+
+/// The agent settings of `cfg`.
+pub fn agent_config(cfg: &Config) -> AgentConfig {
+    AgentConfig {
+        max_action_len: cfg.agent.max_action_len,
+        max_instr_len: cfg.data.max_instr_len,
+        graph: cfg.agent.graph,
+        theta: cfg.agent.theta,
+        expert_goal: cfg.agent.expert_goal,
+    }
+}
+
+/// Env settings for training (`training = true`) or evaluation envs.
+pub fn env_config(cfg: &Config, training: bool) -> EnvConfig {
+    EnvConfig {
+        fidelity: cfg.fidelity,
+        training,
+        seen_nodes: cfg.agent.seen_nodes.unwrap_or(cfg.agent.graph != GraphMode::Vanilla),
+        use_inpaint: cfg.data.use_inpaint,
+    }
+}
+
+/// The AdamW of DUET (`torch.optim.AdamW(params, lr)`; clipping is done globally, see
+/// [`clip_grad_norm`]).
+pub fn optimizer(cfg: &Config) -> ModuleOptimizer {
+    AdamWConfig::new()
+        .with_beta_1(cfg.optim.beta1 as f32)
+        .with_beta_2(cfg.optim.beta2 as f32)
+        .with_epsilon(cfg.optim.eps as f32)
+        .with_weight_decay(cfg.optim.weight_decay as f32)
+        .init()
+}
+
+/// Builds the model: preset init (seeded), optional official checkpoint, stable parameter ids.
+pub fn build_model(cfg: &Config, mcfg: &DuetConfig, device: &Device) -> Result<GlocalTextPathNavCMT> {
+    mcfg.validate()?;
+    device.seed(cfg.seed);
+    let mut model = mcfg.init(device);
+    if !cfg.model.checkpoint.is_empty() {
+        let report = model
+            .load_official(Path::new(&cfg.model.checkpoint))
+            .with_context(|| format!("model.checkpoint = {:?}", cfg.model.checkpoint))?;
+        tracing::info!(loaded = report.loaded.len(), missing = report.missing.len(), "initialised from official checkpoint");
+    }
+    Ok(stable_param_ids(model))
+}
+
+fn mix(seed: u64, a: u64, b: u64) -> u64 {
+    let mut x = seed ^ a.wrapping_mul(0x9E3779B97F4A7C15) ^ b.wrapping_mul(0xC2B2AE3D27D4EB4F);
+    x ^= x >> 31;
+    x.wrapping_mul(0xBF58476D1CE4E5B9)
+}
+
+/// Draws the next training batch (advancing the cursor, and for the curriculum the reset counter)
+/// and turns it into episodes: `AugBatch.reset` with the configured [`Strategy`].
+pub fn next_episodes(
+    items: &[TrainItem],
+    cfg: &Config,
+    st: &mut TrainState,
+    aug: bool,
+    rng: &mut ChaCha8Rng,
+) -> (Vec<Episode>, f64) {
+    let b = cfg.train.batch_size;
+    let strategy = if aug { Strategy::None } else { cfg.sampling };
+    let iteration = st.step;
+    if strategy.is_pathwise() {
+        let expanded = obvln_agent::sampling::expand_pathwise(&items.iter().map(|t| t.pool.len()).collect::<Vec<_>>());
+        let mut order = epoch_order(expanded.len(), cfg.seed, st.cursor.epoch);
+        let idx = st.cursor.next_batch(expanded.len(), b, cfg.seed, &mut order);
+        let eps = idx
+            .into_iter()
+            .map(|k| {
+                let (i, e) = expanded[k];
+                let t = &items[i];
+                match e {
+                    None => r2r_episode(&t.item, t.item.instr_id.clone()),
+                    Some(j) => {
+                        let (x, kk, entry) = &t.pool[j];
+                        block_episode(&t.item, *x, *kk, entry, cfg.fidelity)
+                    }
+                }
+            })
+            .collect();
+        st.resets += 1;
+        return (eps, 0.0);
+    }
+    let cursor = if aug { &mut st.aug_cursor } else { &mut st.cursor };
+    let mut order = epoch_order(items.len(), cfg.seed ^ aug as u64, cursor.epoch);
+    let idx = cursor.next_batch(items.len(), b, cfg.seed ^ aug as u64, &mut order);
+    let alpha = strategy.alpha(st.resets, iteration);
+    let eps = idx
+        .into_iter()
+        .map(|i| {
+            let t = &items[i];
+            match strategy.choose(t.pool.len(), alpha, rng) {
+                None => r2r_episode(&t.item, t.item.instr_id.clone()),
+                Some(j) => {
+                    let (x, k, entry) = &t.pool[j];
+                    block_episode(&t.item, *x, *k, entry, cfg.fidelity)
+                }
+            }
+        })
+        .collect();
+    if !aug {
+        st.resets += 1;
+    }
+    (eps, alpha)
+}
+
+/// What one iteration reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IterStats {
+    pub loss: f64,
+    pub alpha: f64,
+    pub grad_norm: f64,
+    pub entropy: f64,
+}
+
+/// The training run's mutable parts.
+pub struct Trainer {
+    pub cfg: Config,
+    pub data: Data,
+    pub device: Device,
+    pub model: GlocalTextPathNavCMT,
+    pub optim: ModuleOptimizer,
+    pub state: TrainState,
+    pub env: NavEnv,
+    pub aug_env: NavEnv,
+    pub agent: AgentConfig,
+    pub model_config: DuetConfig,
+}
+
+/// The NaN guard's error.
+#[derive(Debug, thiserror::Error)]
+#[error("non-finite {what} ({value}) at iteration {iteration}; training stopped, the last good checkpoint is kept")]
+pub struct NonFinite {
+    pub what: &'static str,
+    pub value: f64,
+    pub iteration: u64,
+}
+
+impl Trainer {
+    /// One DUET dagger iteration (duet.md §5.1), top to bottom:
+    /// zero loss → teacher-forced rollout on a new batch (weight `ml_weight`) → sampled rollout on
+    /// another new batch (weight 1) → NaN guard → one backward → global grad-norm clip → AdamW step.
+    pub fn train_iteration(&mut self, inject_nan: bool) -> Result<IterStats> {
+        let cfg = &self.cfg;
+        let it = self.state.step;
+        // every random choice of this iteration comes from (seed, iteration): exact resume
+        self.device.seed(mix(cfg.seed, it, 1));
+        let mut rng = ChaCha8Rng::seed_from_u64(mix(cfg.seed, it, 2));
+        let use_aug = !self.data.aug.is_empty() && it % 2 == 1;
+        let bsz = cfg.train.batch_size as f64;
+        let mut loss: Option<Tensor<1>> = None;
+        let mut add = |l: Option<Tensor<1>>, w: f64| {
+            if let Some(l) = l {
+                let l = l.mul_scalar(w / bsz);
+                loss = Some(match loss.take() {
+                    Some(acc) => acc + l,
+                    None => l,
+                });
+            }
+        };
+
+        // (a) teacher forcing
+        let imitation_only = cfg.train.algorithm == "imitation";
+        let teacher_weight = if imitation_only { 1.0 } else { cfg.train.ml_weight };
+        let mut alpha = 0.0;
+        if teacher_weight > 0.0 {
+            let items = if use_aug { &self.data.aug } else { &self.data.train };
+            let (eps, a) = next_episodes(items, cfg, &mut self.state, use_aug, &mut rng);
+            alpha = a;
+            let env = if use_aug { &mut self.aug_env } else { &mut self.env };
+            let out = rollout(&self.model, env, eps, Feedback::Teacher, true, &self.agent, &mut rng, &self.device)?;
+            add(out.ml_loss, teacher_weight);
+        }
+
+        // (b) student forcing with sampling
+        let mut entropy = 0.0;
+        if !imitation_only {
+            let items = if use_aug { &self.data.aug } else { &self.data.train };
+            let (eps, a) = next_episodes(items, cfg, &mut self.state, use_aug, &mut rng);
+            alpha = a;
+            let env = if use_aug { &mut self.aug_env } else { &mut self.env };
+            let out = rollout(&self.model, env, eps, Feedback::Sample, true, &self.agent, &mut rng, &self.device)?;
+            entropy = out.entropy;
+            add(out.ml_loss, 1.0);
+        }
+
+        // NaN guard before anything touches the weights
+        let Some(mut loss) = loss else { bail!("iteration {it}: no loss (every label ignored?)") };
+        if inject_nan {
+            loss = loss.mul_scalar(f32::NAN);
+        }
+        let loss_value: f32 = loss.clone().into_scalar();
+        if !loss_value.is_finite() {
+            return Err(NonFinite { what: "loss", value: loss_value as f64, iteration: it }.into());
+        }
+
+        // backward, clip, step
+        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        let grad_norm = clip_grad_norm(&self.model, &mut grads, cfg.optim.clip_norm);
+        if !grad_norm.is_finite() {
+            return Err(NonFinite { what: "gradient norm", value: grad_norm, iteration: it }.into());
+        }
+        // `step` consumes the module; the clone shares the tensors
+        self.model = self.optim.step(cfg.optim.lr, self.model.clone(), grads);
+        self.state.step += 1;
+        Ok(IterStats { loss: loss_value as f64, alpha, grad_norm, entropy })
+    }
+}
+
+/// Appends one JSON line to `metrics.jsonl`.
+fn log_metrics(path: &Path, value: &serde_json::Value) -> Result<()> {
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).with_context(|| format!("{}", path.display()))?;
+    writeln!(f, "{value}").with_context(|| format!("{}", path.display()))?;
+    Ok(())
+}
+
+/// Drops metric lines of iterations after `step` (a resumed run rewrites them identically).
+fn truncate_metrics(path: &Path, step: u64) -> Result<()> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
+    let keep: Vec<&str> = text
+        .lines()
+        .filter(|l| serde_json::from_str::<serde_json::Value>(l).ok().and_then(|v| v["iter"].as_u64()).is_some_and(|i| i <= step))
+        .collect();
+    let mut out = keep.join("\n");
+    if !out.is_empty() {
+        out.push('\n');
+    }
+    obvln_io::atomic_write_bytes(path, out.as_bytes())?;
+    Ok(())
+}
+
+/// Paths of a run directory.
+pub struct RunPaths {
+    pub dir: PathBuf,
+    pub metrics: PathBuf,
+    pub latest: PathBuf,
+}
+
+impl RunPaths {
+    pub fn new(cfg: &Config) -> Self {
+        let dir = cfg.run_dir();
+        Self { metrics: dir.join("metrics.jsonl"), latest: dir.join("checkpoints").join("latest"), dir }
+    }
+    pub fn best(&self, key: &str) -> PathBuf {
+        self.dir.join("checkpoints").join(format!("best_{}", key.replace('/', "_")))
+    }
+}
+
+/// Builds everything a run needs (fresh, or from `<run>/checkpoints/latest` with `resume`).
+pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
+    let data = data::load(cfg, true)?;
+    if data.train.is_empty() {
+        bail!("data.train_split {:?} has no instructions", cfg.data.train_split);
+    }
+    let spec = DeviceSpec::parse(&cfg.device).map_err(anyhow::Error::msg)?;
+    let device = spec.device().map_err(anyhow::Error::msg)?.autodiff();
+    let mcfg = model_config(cfg, data.vocab_size, data.features.dim());
+    let paths = RunPaths::new(cfg);
+    let mut model = build_model(cfg, &mcfg, &device)?;
+    let mut optim = optimizer(cfg);
+    let mut state = TrainState::new(cfg.seed);
+    if resume {
+        if !paths.latest.join(checkpoint::STATE_FILE).is_file() {
+            bail!("--resume: no checkpoint at {}", paths.latest.display());
+        }
+        checkpoint::load_model(&paths.latest, &mut model)?;
+        if paths.latest.join(checkpoint::OPTIM_FILE).is_file() {
+            optim = checkpoint::load_optimizer(&paths.latest, optim)?;
+        }
+        state = checkpoint::load_state(&paths.latest)?;
+        if state.seed != cfg.seed {
+            bail!("--resume: checkpoint seed {} differs from config seed {}", state.seed, cfg.seed);
+        }
+        truncate_metrics(&paths.metrics, state.step)?;
+        tracing::info!(step = state.step, "resumed from {}", paths.latest.display());
+    }
+    let env = NavEnv::new(data.world.clone(), data.features.clone(), data.inpaint.clone(), env_config(cfg, true));
+    let aug_env = NavEnv::new(data.world.clone(), data.features.clone(), data.inpaint.clone(), env_config(cfg, true));
+    Ok(Trainer { agent: agent_config(cfg), cfg: cfg.clone(), data, device, model, optim, state, env, aug_env, model_config: mcfg })
+}
+
+/// Evaluates, logs, updates `latest` and the best checkpoints (SPL per `split/set` and the average
+/// SPL over val_unseen sets, the paper's criterion).
+fn eval_and_checkpoint(tr: &mut Trainer, paths: &RunPaths, config_toml: &str) -> Result<()> {
+    let t0 = Instant::now();
+    let valid = tr.model.valid();
+    let dev = tr.device.clone().inner();
+    let results = evaluate(&valid, &tr.data, &tr.cfg, &dev, false)?;
+    let mut keys: Vec<(String, f64)> = results.iter().map(|(k, m)| (k.clone(), m.spl)).collect();
+    let unseen: Vec<f64> = results.iter().filter(|(k, _)| k.starts_with("val_unseen/")).map(|(_, m)| m.spl).collect();
+    if !unseen.is_empty() {
+        keys.push(("avg_val_unseen".into(), unseen.iter().sum::<f64>() / unseen.len() as f64));
+    }
+    log_metrics(&paths.metrics, &json!({"iter": tr.state.step, "eval": results, "eval_seconds": t0.elapsed().as_secs_f64()}))?;
+    for (k, m) in &results {
+        tracing::info!(iter = tr.state.step, set = %k, sr = m.sr, spl = m.spl, ne = m.ne, tl = m.tl, "eval");
+    }
+    let step = tr.state.step;
+    let mut improved = Vec::new();
+    for (k, spl) in keys {
+        let better = tr.state.best.get(&k).is_none_or(|(b, _)| spl >= *b);
+        if better {
+            tr.state.best.insert(k.clone(), (spl, step));
+            improved.push(k);
+        }
+    }
+    checkpoint::save(&paths.latest, &tr.model, &tr.model_config, Some(&tr.optim), &tr.state, config_toml)?;
+    for k in improved {
+        checkpoint::save(&paths.best(&k), &tr.model, &tr.model_config, None, &tr.state, config_toml)?;
+    }
+    Ok(())
+}
+
+/// The whole training run: `setup`, iterations with logging, eval + checkpoints every
+/// `train.eval_interval`, NaN guard. Returns the final state.
+pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
+    let mut tr = setup(cfg, opts.resume)?;
+    let paths = RunPaths::new(cfg);
+    std::fs::create_dir_all(&paths.dir).with_context(|| format!("{}", paths.dir.display()))?;
+    let config_toml = toml::to_string(cfg).context("serialising config")?;
+    obvln_io::atomic_write_bytes(&paths.dir.join("config.toml"), config_toml.as_bytes())?;
+    if tr.state.step == 0 && cfg.train.eval_first {
+        eval_and_checkpoint(&mut tr, &paths, &config_toml)?;
+    }
+    let total = cfg.train.iterations;
+    let end = opts.stop_after.map_or(total, |n| (tr.state.step + n).min(total));
+    let pb = if opts.progress { obvln_io::progress_bar(total, "train") } else { indicatif::ProgressBar::hidden() };
+    pb.set_position(tr.state.step);
+    let (mut loss_sum, mut n_loss) = (0.0, 0u64);
+    let t0 = Instant::now();
+    while tr.state.step < end {
+        let it = tr.state.step;
+        let s = tr.train_iteration(opts.inject_nan_at == Some(it)).map_err(|e| {
+            pb.abandon();
+            e
+        })?;
+        loss_sum += s.loss;
+        n_loss += 1;
+        pb.set_message(format!("loss {:.3} α {:.2}", s.loss, s.alpha));
+        pb.inc(1);
+        let step = tr.state.step;
+        if step % cfg.train.log_every == 0 || step == end {
+            log_metrics(
+                &paths.metrics,
+                &json!({"iter": step, "loss": loss_sum / n_loss as f64, "alpha": s.alpha, "grad_norm": s.grad_norm,
+                        "entropy": s.entropy, "seconds": t0.elapsed().as_secs_f64()}),
+            )?;
+            tracing::debug!(iter = step, loss = loss_sum / n_loss as f64, alpha = s.alpha, "train");
+            loss_sum = 0.0;
+            n_loss = 0;
+        }
+        if step % cfg.train.eval_interval == 0 || step == total {
+            pb.suspend(|| eval_and_checkpoint(&mut tr, &paths, &config_toml))?;
+        } else if step == end {
+            checkpoint::save(&paths.latest, &tr.model, &tr.model_config, Some(&tr.optim), &tr.state, &config_toml)?;
+        }
+    }
+    pb.finish_and_clear();
+    Ok(tr.state)
+}

@@ -1,0 +1,180 @@
+//! End-to-end training tests on a small synthetic world: exact resume, NaN guard, backends.
+
+use std::path::{Path, PathBuf};
+
+use train::{Config, RunOptions};
+
+fn world(dir: &Path) -> PathBuf {
+    let root = dir.join("synthetic");
+    let cfg = obvln_synth::SynthConfig {
+        seed: 3,
+        buildings: 3,
+        val_unseen_buildings: 1,
+        paths_per_building: 4,
+        val_seen_paths_per_building: 1,
+        val_unseen_paths_per_building: 2,
+        dim: 16,
+        ..obvln_synth::SynthConfig::default()
+    };
+    obvln_synth::generate(&cfg, &root).expect("synthetic world");
+    root
+}
+
+fn config(root: &Path, runs: &Path, name: &str, extra: &str) -> Config {
+    let text = format!(
+        r#"name = "{name}"
+runs_dir = "{runs}"
+seed = 5
+[data]
+root = "{root}"
+train_blocks = [1, 2]
+eval_blocks = [1]
+eval_splits = ["val_unseen"]
+max_instr_len = 40
+max_eval_episodes = 4
+[model]
+preset = "tiny"
+hidden_size = 32
+intermediate_size = 64
+[agent]
+max_action_len = 6
+graph = "virtual"
+expert_goal = "endpoint"
+[train]
+iterations = 6
+batch_size = 3
+eval_interval = 3
+log_every = 1
+[optim]
+lr = 1e-3
+[sampling]
+kind = "curriculum"
+alpha_max = 0.5
+c = 2.0
+unit = "iterations"
+{extra}"#,
+        runs = runs.display(),
+        root = root.display()
+    );
+    Config::from_toml(&text, Path::new("test.toml")).expect("config")
+}
+
+fn train_lines(run_dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run_dir.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v.get("loss").is_some())
+        .map(|mut v| {
+            v.as_object_mut().unwrap().remove("seconds");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn resume_continues_exactly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = world(tmp.path());
+    let runs = tmp.path().join("runs");
+    let full = config(&root, &runs, "full", "");
+    train::run(&full, &RunOptions::default()).unwrap();
+    let split = config(&root, &runs, "split", "");
+    let st = train::run(&split, &RunOptions { stop_after: Some(3), ..Default::default() }).unwrap();
+    assert_eq!(st.step, 3);
+    let st = train::run(&split, &RunOptions { resume: true, ..Default::default() }).unwrap();
+    assert_eq!(st.step, 6);
+    let a = train_lines(&full.run_dir());
+    let b = train_lines(&split.run_dir());
+    assert_eq!(a.len(), 6);
+    assert_eq!(a, b, "resumed run differs from the uninterrupted one");
+    let eval_a: Vec<String> = std::fs::read_to_string(full.run_dir().join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.contains("\"eval\""))
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("eval_seconds");
+            v.to_string()
+        })
+        .collect();
+    let eval_b: Vec<String> = std::fs::read_to_string(split.run_dir().join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.contains("\"eval\""))
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("eval_seconds");
+            v.to_string()
+        })
+        .collect();
+    assert_eq!(eval_a, eval_b);
+}
+
+#[test]
+fn nan_loss_stops_and_keeps_last_good_checkpoint() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = world(tmp.path());
+    let runs = tmp.path().join("runs");
+    let cfg = config(&root, &runs, "nan", "");
+    let err = train::run(&cfg, &RunOptions { inject_nan_at: Some(4), ..Default::default() }).unwrap_err();
+    let nf = err.downcast_ref::<train::NonFinite>().unwrap_or_else(|| panic!("{err:#}"));
+    assert_eq!((nf.what, nf.iteration), ("loss", 4));
+    let latest = cfg.run_dir().join("checkpoints").join("latest");
+    let st = train::checkpoint::load_state(&latest).unwrap();
+    assert_eq!(st.step, 3, "the checkpoint of iteration 3 is kept");
+    // and training resumes from it
+    let st = train::run(&cfg, &RunOptions { resume: true, ..Default::default() }).unwrap();
+    assert_eq!(st.step, 6);
+    // an infinite learning rate poisons the weights: stopped by the guard, not written out
+    let cfg = config(&root, &runs, "inf_lr", "");
+    let mut cfg = cfg;
+    cfg.optim.lr = f64::INFINITY;
+    let err = train::run(&cfg, &RunOptions::default()).unwrap_err();
+    assert!(err.downcast_ref::<train::NonFinite>().is_some(), "{err:#}");
+    assert!(!cfg.run_dir().join("checkpoints").join("latest").exists());
+}
+
+#[test]
+fn missing_data_lists_what_is_absent() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = config(&tmp.path().join("nowhere"), &tmp.path().join("runs"), "x", "");
+    let err = train::run(&cfg, &RunOptions::default()).unwrap_err().to_string();
+    for what in ["connectivity", "R2R_train", "tokenizer.json", "views.safetensors", "block_1_edge_list.json"] {
+        assert!(err.contains(what), "{what} not in: {err}");
+    }
+}
+
+#[cfg(feature = "tch")]
+#[test]
+fn libtorch_cpu_matches_flex() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = world(tmp.path());
+    let runs = tmp.path().join("runs");
+    let extra = "";
+    let mut base = config(&root, &runs, "flex", extra);
+    base.model.dropout = Some(0.0);
+    base.model.feat_dropout = Some(0.0);
+    base.train.iterations = 3;
+    base.train.eval_interval = 100;
+    // same initial weights on both backends: init on flex, export, load on each
+    let data = train::data::load(&base, false).unwrap();
+    let mcfg = train::model_config(&base, data.vocab_size, data.features.dim());
+    let init = tmp.path().join("init.safetensors");
+    let dev = burn::tensor::Device::flex();
+    dev.seed(1);
+    mcfg.init(&dev).export_official(&init).unwrap();
+    base.model.checkpoint = init.display().to_string();
+    let mut tch = base.clone();
+    tch.name = "tch".into();
+    tch.device = "tch-cpu".into();
+    train::run(&base, &RunOptions::default()).unwrap();
+    train::run(&tch, &RunOptions::default()).unwrap();
+    let a = train_lines(&base.run_dir());
+    let b = train_lines(&tch.run_dir());
+    assert_eq!(a.len(), 3);
+    for (x, y) in a.iter().zip(&b) {
+        let (lx, ly) = (x["loss"].as_f64().unwrap(), y["loss"].as_f64().unwrap());
+        assert!((lx - ly).abs() <= 1e-3 * lx.abs().max(1.0), "flex {lx} vs tch {ly}");
+    }
+}
