@@ -299,17 +299,20 @@ impl ScanGraph {
     }
 
     /// Whether viewpoint `i` is a graph node (included with at least one edge).
+    #[inline]
     pub fn is_node(&self, i: usize) -> bool {
         self.off[i] != self.off[i + 1]
     }
 
     /// Neighbours of `i` with edge weights, ascending viewpoint index (networkx adjacency order of
     /// the graph `load_nav_graphs` returns). Empty for non-nodes.
+    #[inline]
     pub fn neighbors(&self, i: usize) -> &[(usize, f64)] {
         &self.adj[self.off[i] as usize..self.off[i + 1] as usize]
     }
 
     /// Neighbour indices of `i` in the given networkx adjacency order.
+    #[inline]
     pub fn neighbors_in(&self, order: AdjOrder, i: usize) -> &[u32] {
         let r = self.off[i] as usize..self.off[i + 1] as usize;
         match order {

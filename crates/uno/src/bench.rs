@@ -16,6 +16,19 @@ pub struct BenchReport {
     pub blocks: [Vec<f64>; 3],
     pub blocks_total: Vec<f64>,
     pub serialize: Vec<f64>,
+    /// Process CPU seconds (user + system, all threads) of Blocks 1–3 generation per run, where
+    /// `/proc/self/stat` is readable (10 ms resolution).
+    pub blocks_cpu: Vec<f64>,
+}
+
+/// User + system CPU seconds of this process so far (Linux), all threads.
+fn process_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name: state is field 3; utime 14, stime 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
 }
 
 /// Runs load → step00 → Blocks 1–3 → serialization (in memory) `runs` times.
@@ -32,6 +45,7 @@ pub fn bench(data_dir: &Path, runs: usize, fidelity: Fidelity) -> Result<BenchRe
         let t = Instant::now();
         let lists = crate::block_edge_list(&input);
         r.step00.push(t.elapsed().as_secs_f64());
+        let cpu0 = process_cpu_seconds();
         let t_all = Instant::now();
         let mut sets = Vec::new();
         for n in 1..=3 {
@@ -42,6 +56,9 @@ pub fn bench(data_dir: &Path, runs: usize, fidelity: Fidelity) -> Result<BenchRe
             sets.push(set);
         }
         r.blocks_total.push(t_all.elapsed().as_secs_f64());
+        if let (Some(a), Some(b)) = (cpu0, process_cpu_seconds()) {
+            r.blocks_cpu.push(b - a);
+        }
         let t = Instant::now();
         let mut bytes = crate::edge_list_json_bytes(&input, &lists).len();
         for set in &sets {
@@ -81,6 +98,9 @@ impl std::fmt::Display for BenchReport {
             )?;
         }
         row("Blocks 1-3 generation".into(), &self.blocks_total)?;
+        if !self.blocks_cpu.is_empty() {
+            row("  (CPU-seconds, all threads)".into(), &self.blocks_cpu)?;
+        }
         row(
             "JSON serialization (4 files, memory)".into(),
             &self.serialize,

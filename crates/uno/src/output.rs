@@ -46,6 +46,8 @@ fn grouped(
 struct Json {
     buf: Vec<u8>,
     pretty: bool,
+    /// Escaped, quoted viewpoint ids of the scan being written (index = viewpoint index).
+    quoted: Vec<Vec<u8>>,
 }
 
 impl Json {
@@ -113,12 +115,27 @@ impl Json {
         self.buf.push(b']');
     }
 
-    fn ids(&mut self, level: usize, g: &ScanGraph, ids: &[usize]) {
-        self.list(level, ids, |w, &i, _| w.string(g.id(i)));
+    fn ids(&mut self, level: usize, ids: &[usize]) {
+        self.list(level, ids, |w, &i, _| {
+            let Json { buf, quoted, .. } = w;
+            buf.extend_from_slice(&quoted[i]);
+        });
     }
 
-    fn edges(&mut self, level: usize, g: &ScanGraph, edges: &[(usize, usize)]) {
-        self.list(level, edges, |w, &(a, b), l| w.ids(l, g, &[a, b]));
+    fn quote_ids(&mut self, g: &ScanGraph) {
+        let saved = std::mem::take(&mut self.buf);
+        self.quoted = (0..g.len())
+            .map(|i| {
+                self.buf = Vec::new();
+                self.string(g.id(i));
+                std::mem::take(&mut self.buf)
+            })
+            .collect();
+        self.buf = saved;
+    }
+
+    fn edges(&mut self, level: usize, edges: &[(usize, usize)]) {
+        self.list(level, edges, |w, &(a, b), l| w.ids(l, &[a, b]));
     }
 }
 
@@ -128,7 +145,7 @@ fn write_nested(
     keep: impl Fn(usize) -> bool,
     order: KeyOrder,
     pretty: bool,
-    value: impl Fn(&mut Json, usize, &ScanGraph, usize) + Sync,
+    value: impl Fn(&mut Json, usize, usize) + Sync,
 ) -> Vec<u8> {
     let groups = grouped(input, keep, order);
     if groups.is_empty() {
@@ -139,14 +156,16 @@ fn write_nested(
         .enumerate()
         .map(|(n, (scan, ids))| {
             let mut w = Json {
-                buf: Vec::with_capacity(64 * 1024),
+                buf: Vec::with_capacity(1 << 20),
                 pretty,
+                quoted: Vec::new(),
             };
+            w.quote_ids(&input.paths[ids[0].1].graph);
             w.key(1, n == 0, scan);
             w.buf.push(b'{');
             for (k, &(id, p)) in ids.iter().enumerate() {
                 w.key(2, k == 0, &id.to_string());
-                value(&mut w, 2, &input.paths[p].graph, p);
+                value(&mut w, 2, p);
             }
             w.newline(1);
             w.buf.push(b'}');
@@ -171,15 +190,15 @@ fn block_json(input: &UnoInput, set: &BlockSet, order: KeyOrder, pretty: bool) -
         |_| true,
         order,
         pretty,
-        |w, level, g, p| {
+        |w, level, p| {
             w.list(level, &set.per_path[p], |w, e, l| {
                 w.buf.push(b'[');
                 w.newline(l + 1);
-                w.edges(l + 1, g, &e.comb);
+                w.edges(l + 1, &e.comb);
                 for ids in [&e.new_path, &e.original_path, &e.detailed_path] {
                     w.buf.push(b',');
                     w.newline(l + 1);
-                    w.ids(l + 1, g, ids);
+                    w.ids(l + 1, ids);
                 }
                 w.newline(l);
                 w.buf.push(b']');
@@ -199,7 +218,7 @@ fn edge_list_json(
         |k| !lists[k].is_empty(),
         order,
         pretty,
-        |w, level, g, p| w.edges(level, g, &lists[p]),
+        |w, level, p| w.edges(level, &lists[p]),
     )
 }
 
@@ -336,6 +355,7 @@ mod tests {
         let mut w = Json {
             buf: Vec::new(),
             pretty: false,
+            quoted: Vec::new(),
         };
         w.string("é\"\\\n\u{7f}😀\u{1}ab");
         assert_eq!(
