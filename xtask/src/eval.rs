@@ -1,0 +1,143 @@
+//! `cargo xtask eval`: TL, NE, SR, SPL (+ OSR, nDTW) on R2R and R2R-UNO Block-1/2/3 of the
+//! validation splits, printed in the layout of the paper's Table 2, saved as JSON, plotted.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use train::{Config, DeviceSpec, SetMetrics};
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Run directory (runs/<name>); repeat to compare settings in one table.
+    #[arg(long)]
+    pub run: Vec<PathBuf>,
+    /// Checkpoint directory (or official `.pt`/`.safetensors` with --config); with --run, the
+    /// checkpoint name inside the run (default: best_avg_val_unseen, else latest).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Config for --checkpoint without --run.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Splits to evaluate (default: the config's data.eval_splits).
+    #[arg(long, value_delimiter = ',')]
+    pub splits: Vec<String>,
+    /// Write the metrics as JSON: `{"<split>/<set>": {TL, NE, SR, SPL, OSR, nDTW, episodes}}`
+    /// (with several runs: `{"<run>": {...}}`).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Directory for PNG plots (SR vs blocked edges; training curves). Default: the run dir.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+    /// Override the device (cpu, tch-cpu, tch-cuda:N).
+    #[arg(long)]
+    pub device: Option<String>,
+    /// Evaluate at most this many episodes per split/set (0 = config value).
+    #[arg(long, default_value_t = 0)]
+    pub max_episodes: usize,
+}
+
+/// One thing to evaluate: a label, its config and the weights.
+struct Target {
+    label: String,
+    cfg: Config,
+    weights: PathBuf,
+    run_dir: Option<PathBuf>,
+}
+
+fn resolve(args: &EvalArgs) -> Result<Vec<Target>> {
+    let mut out = Vec::new();
+    for run in &args.run {
+        let cfg_file = run.join("config.toml");
+        let cfg = Config::load(&cfg_file).with_context(|| format!("--run {}", run.display()))?;
+        let ckdir = run.join("checkpoints");
+        let ck = match &args.checkpoint {
+            Some(c) => ckdir.join(c),
+            None => ["best_avg_val_unseen", "latest"]
+                .iter()
+                .map(|n| ckdir.join(n))
+                .find(|p| p.is_dir())
+                .with_context(|| format!("{}: no checkpoint (best_avg_val_unseen or latest)", ckdir.display()))?,
+        };
+        out.push(Target {
+            label: run.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default(),
+            cfg,
+            weights: ck.join(train::checkpoint::MODEL_FILE),
+            run_dir: Some(run.clone()),
+        });
+    }
+    if out.is_empty() {
+        let (Some(ck), Some(cf)) = (&args.checkpoint, &args.config) else {
+            bail!("give --run DIR, or --checkpoint C together with --config F");
+        };
+        let cfg = Config::load(cf)?;
+        let weights = if ck.is_dir() { ck.join(train::checkpoint::MODEL_FILE) } else { ck.clone() };
+        out.push(Target { label: cfg.name.clone(), cfg, weights, run_dir: None });
+    }
+    Ok(out)
+}
+
+/// Evaluates one target.
+fn eval_target(t: &mut Target, args: &EvalArgs) -> Result<BTreeMap<String, SetMetrics>> {
+    if !args.splits.is_empty() {
+        t.cfg.data.eval_splits = args.splits.clone();
+    }
+    if let Some(d) = &args.device {
+        t.cfg.device = d.clone();
+    }
+    if args.max_episodes > 0 {
+        t.cfg.data.max_eval_episodes = args.max_episodes;
+    }
+    let data = train::data::load(&t.cfg, false)?;
+    let device = DeviceSpec::parse(&t.cfg.device).map_err(anyhow::Error::msg)?.device().map_err(anyhow::Error::msg)?;
+    let mcfg = train::model_config(&t.cfg, data.vocab_size, data.features.dim());
+    let mut model = mcfg.init(&device);
+    let report = model.load_official(&t.weights).with_context(|| format!("loading {}", t.weights.display()))?;
+    if !report.missing.is_empty() {
+        tracing::warn!(missing = report.missing.len(), "weights missing in {}", t.weights.display());
+    }
+    train::evaluate(&model, &data, &t.cfg, &device, true)
+}
+
+pub fn run(args: EvalArgs) -> Result<()> {
+    let mut targets = resolve(&args)?;
+    let mut rows = Vec::new();
+    for t in &mut targets {
+        let res = eval_target(t, &args)?;
+        rows.push((t.label.clone(), res));
+    }
+    println!("{}", train::eval::format_table(&rows));
+    if let Some(f) = &args.json {
+        if rows.len() == 1 {
+            obvln_io::atomic_write_json(f, &rows[0].1, Some(2))?;
+        } else {
+            let m: BTreeMap<&str, &BTreeMap<String, SetMetrics>> = rows.iter().map(|(l, r)| (l.as_str(), r)).collect();
+            obvln_io::atomic_write_json(f, &m, Some(2))?;
+        }
+        println!("metrics written to {}", f.display());
+    }
+    let plot_dir = args.plots.clone().or_else(|| targets.first().and_then(|t| t.run_dir.clone()));
+    if let Some(dir) = plot_dir {
+        let sr = dir.join("sr_vs_blocked_edges.png");
+        crate::plot::sr_vs_blocks(&sr, &rows)?;
+        println!("plot: {}", sr.display());
+        for t in &targets {
+            if let Some(run) = &t.run_dir {
+                let m = run.join("metrics.jsonl");
+                if m.is_file() {
+                    let png = dir.join(format!("curves_{}.png", t.label));
+                    crate::plot::training_curves(&png, &m)?;
+                    println!("plot: {}", png.display());
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Used by plots: which split to show (val_unseen if present).
+pub fn main_split(res: &BTreeMap<String, SetMetrics>) -> Option<String> {
+    let splits: Vec<String> = res.keys().filter_map(|k| k.split('/').next().map(String::from)).collect();
+    splits.iter().find(|s| s.as_str() == "val_unseen").or(splits.first()).cloned()
+}
