@@ -27,6 +27,19 @@ pub enum Fidelity {
     Paper,
 }
 
+impl std::str::FromStr for Fidelity {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "reference" => Ok(Fidelity::Reference),
+            "paper" => Ok(Fidelity::Paper),
+            _ => Err(format!(
+                "unknown fidelity {s:?} (expected `reference` or `paper`)"
+            )),
+        }
+    }
+}
+
 /// Environment settings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EnvConfig {
@@ -484,6 +497,21 @@ impl NavEnv {
             .collect::<Result<Vec<_>, _>>()?;
         self.slot_mut(i)?.trajectory.extend(nodes);
         Ok(())
+    }
+
+    /// The scene (graph, layout, candidate cache) of item `i`.
+    pub fn scene(&self, i: usize) -> Result<&Arc<Scene>, EnvError> {
+        Ok(&self.slot(i)?.scene)
+    }
+
+    /// The blocked edges of item `i` (canonical index pairs).
+    pub fn blocked(&self, i: usize) -> Result<&BlockedEdges, EnvError> {
+        Ok(&self.slot(i)?.blocked)
+    }
+
+    /// The trajectory of item `i` as viewpoint indices.
+    pub fn trajectory_indices(&self, i: usize) -> Result<&[usize], EnvError> {
+        Ok(&self.slot(i)?.trajectory)
     }
 
     /// Current viewpoint id and view index of item `i`.

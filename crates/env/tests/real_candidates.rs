@@ -105,3 +105,40 @@ fn sweep_and_closed_form_agree_on_all_real_viewpoints() {
     assert_eq!(rows, [1_128, 40_680, 1_128]);
     assert_eq!(shared_view_nodes, 3_210);
 }
+
+#[test]
+fn relangles_file_for_all_real_scans() {
+    let Some(root) = obvln_io::real_data_or_skip("relangles_file_for_all_real_scans") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("scanvp_candview_relangles.json");
+    let stats =
+        obvln_env::relangles::write_relangles(&root.join("connectivity"), &out, None).unwrap();
+    assert_eq!(
+        (stats.scans, stats.keys, stats.candidates),
+        (90, 10_567, 42_936)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let m = v.as_object().unwrap();
+    assert_eq!(m.len(), 10_567);
+    assert_eq!(
+        m.values()
+            .filter(|x| x.as_object().unwrap().is_empty())
+            .count(),
+        8
+    );
+    // every entry: integer view, offsets within the view's ±40° / ±(elevation) window, dist = hypot
+    for x in m.values().flat_map(|x| x.as_object().unwrap().values()) {
+        let a = x.as_array().unwrap();
+        assert_eq!(a.len(), 4);
+        assert!(a[0].as_u64().unwrap() < 36);
+        let (d, h, e) = (
+            a[1].as_f64().unwrap(),
+            a[2].as_f64().unwrap(),
+            a[3].as_f64().unwrap(),
+        );
+        assert!(h.abs() <= 15.0001f64.to_radians(), "{h}");
+        assert!((d - h.hypot(e)).abs() < 1e-12);
+    }
+}
