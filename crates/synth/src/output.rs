@@ -49,41 +49,54 @@ fn out_err(path: &Path, problem: impl std::fmt::Display) -> SynthError {
     }
 }
 
-struct F32Tensor {
-    shape: Vec<usize>,
-    bytes: Vec<u8>,
-}
-
-impl safetensors::View for &F32Tensor {
-    fn dtype(&self) -> safetensors::Dtype {
-        safetensors::Dtype::F32
+/// Streams a safetensors feature file: every key F32 `[36, dim]`, keys in the given order,
+/// `__metadata__` as obvln-data's `SafetensorsFeatureStore` documents it (format, kind, dim,
+/// num_views) but in a fixed order, so equal inputs give equal bytes (safetensors' own writer
+/// serialises the metadata from a `HashMap`, in random order).
+fn write_features<F>(
+    path: &Path,
+    dim: usize,
+    kind: &str,
+    keys: &[String],
+    mut fill: F,
+) -> Result<(), SynthError>
+where
+    F: FnMut(usize) -> Vec<f32>,
+{
+    let size = NUM_VIEWS * dim * 4;
+    let mut header = serde_json::Map::new();
+    header.insert(
+        "__metadata__".into(),
+        json!({"format": "obvln-features-v1", "kind": kind, "dim": dim.to_string(), "num_views": NUM_VIEWS.to_string()}),
+    );
+    for (i, k) in keys.iter().enumerate() {
+        header.insert(k.clone(), json!({"dtype": "F32", "shape": [NUM_VIEWS, dim], "data_offsets": [i * size, (i + 1) * size]}));
     }
-    fn shape(&self) -> &[usize] {
-        &self.shape
-    }
-    fn data(&self) -> std::borrow::Cow<'_, [u8]> {
-        std::borrow::Cow::Borrowed(&self.bytes)
-    }
-    fn data_len(&self) -> usize {
-        self.bytes.len()
-    }
-}
-
-fn tensor(values: &[f32], dim: usize) -> F32Tensor {
-    let mut bytes = Vec::with_capacity(values.len() * 4);
-    for v in values {
-        bytes.extend_from_slice(&v.to_le_bytes());
-    }
-    F32Tensor {
-        shape: vec![NUM_VIEWS, dim],
-        bytes,
-    }
-}
-
-fn write_safetensors(path: &Path, tensors: &BTreeMap<String, F32Tensor>) -> Result<(), SynthError> {
-    let bytes = safetensors::serialize(tensors.iter().map(|(k, t)| (k.as_str(), t)), None)
-        .map_err(|e| out_err(path, format!("safetensors: {e}")))?;
-    obvln_io::atomic_write_bytes(path, &bytes)?;
+    let mut header = serde_json::to_vec(&Value::Object(header)).map_err(|e| out_err(path, e))?;
+    header.resize(header.len().next_multiple_of(8), b' ');
+    obvln_io::atomic_write(path, |w| {
+        use std::io::Write;
+        w.write_all(&(header.len() as u64).to_le_bytes())?;
+        w.write_all(&header)?;
+        let mut bytes = Vec::with_capacity(size);
+        for i in 0..keys.len() {
+            let values = fill(i);
+            if values.len() * 4 != size {
+                return Err(std::io::Error::other(format!(
+                    "key {:?}: {} values, expected {}",
+                    keys[i],
+                    values.len(),
+                    size / 4
+                )));
+            }
+            bytes.clear();
+            for v in values {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+            w.write_all(&bytes)?;
+        }
+        Ok(())
+    })?;
     Ok(())
 }
 
@@ -189,7 +202,7 @@ fn write_world(world: &World, root: &Path) -> Result<SynthSummary, SynthError> {
     let dim = cfg.dim;
     // Connectivity.
     let conn = root.join("connectivity");
-    let pb = obvln_io::progress_bar(world.buildings.len() as u64, "synth");
+    let pb = obvln_io::progress_bar(0, "synth");
     for b in &world.buildings {
         let p = conn.join(format!("{}_connectivity.json", b.scan));
         obvln_io::atomic_write_json(&p, &b.connectivity_json(), None)?;
@@ -212,25 +225,32 @@ fn write_world(world: &World, root: &Path) -> Result<SynthSummary, SynthError> {
         )?;
     }
     // Views.
-    let mut views = BTreeMap::new();
+    let mut view_items: Vec<(String, usize, usize)> = Vec::new();
     for (bi, b) in world.buildings.iter().enumerate() {
         for (vi, vp) in b.viewpoints.iter().enumerate() {
-            views.insert(
-                format!("{}_{}", b.scan, vp.id),
-                tensor(&world.view_features(bi, vi), dim),
-            );
+            view_items.push((format!("{}_{}", b.scan, vp.id), bi, vi));
         }
-        pb.inc(1);
     }
-    write_safetensors(&root.join("features").join("views.safetensors"), &views)?;
-    let view_keys = views.len();
-    drop(views);
+    view_items.sort();
+    let keys: Vec<String> = view_items.iter().map(|x| x.0.clone()).collect();
+    pb.inc_length(keys.len() as u64);
+    write_features(
+        &root.join("features").join("views.safetensors"),
+        dim,
+        "views",
+        &keys,
+        |i| {
+            pb.inc(1);
+            world.view_features(view_items[i].1, view_items[i].2)
+        },
+    )?;
+    let view_keys = keys.len();
     // Obstructions: block lists from obvln-uno, inpainted views for each blockable edge.
     let mut inpaint_keys = 0;
     let mut blockable_edges = 0;
     if cfg.obstructions {
         let lists = crate::uno::write_block_sets(root)?;
-        let mut inpaint = BTreeMap::new();
+        let mut items: Vec<(String, usize, u64, usize, usize)> = Vec::new();
         for (scan, path_id, edges) in &lists {
             let bi = world
                 .building_index(scan)
@@ -250,15 +270,26 @@ fn write_world(world: &World, root: &Path) -> Result<SynthSummary, SynthError> {
                         "{}_{}_{}_{}",
                         b.scan, pid, b.viewpoints[here].id, b.viewpoints[other].id
                     );
-                    inpaint.insert(
-                        key,
-                        tensor(&world.inpainted_features(bi, pid, here, other), dim),
-                    );
+                    items.push((key, bi, pid, here, other));
                 }
             }
         }
-        inpaint_keys = inpaint.len();
-        write_safetensors(&root.join("features").join("inpaint.safetensors"), &inpaint)?;
+        items.sort();
+        items.dedup_by(|a, b| a.0 == b.0);
+        let keys: Vec<String> = items.iter().map(|x| x.0.clone()).collect();
+        pb.inc_length(keys.len() as u64);
+        write_features(
+            &root.join("features").join("inpaint.safetensors"),
+            dim,
+            "inpaint",
+            &keys,
+            |i| {
+                pb.inc(1);
+                let (_, bi, pid, here, other) = items[i];
+                world.inpainted_features(bi, pid, here, other)
+            },
+        )?;
+        inpaint_keys = keys.len();
     }
     pb.finish_and_clear();
     // Tokenizer.

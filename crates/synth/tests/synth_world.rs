@@ -270,6 +270,23 @@ fn features_tokenizer_and_block_lists_match_the_annotations() {
         }
     }
     assert_eq!(inpaint.len(), expected);
+    // The files open in obvln-data's memory-mapped store, as the environment reads them.
+    use obvln_data::features::{FeatureStore, InpaintStore, SafetensorsFeatureStore};
+    let store = SafetensorsFeatureStore::open(&r.path.join("features/views.safetensors")).unwrap();
+    assert_eq!(FeatureStore::dim(&store), dim);
+    let (scan, g) = graphs.iter().next().unwrap();
+    let v = store.views(scan, g.id(0)).unwrap();
+    let raw = views.tensor(&format!("{scan}_{}", g.id(0))).unwrap();
+    assert_eq!(
+        v[5 * dim + 3].to_le_bytes(),
+        raw.data()[(5 * dim + 3) * 4..(5 * dim + 4) * 4]
+    );
+    let ip = SafetensorsFeatureStore::open(&r.path.join("features/inpaint.safetensors")).unwrap();
+    let (scan, per_path) = blocks.as_object().unwrap().iter().next().unwrap();
+    let (pid, edges) = per_path.as_object().unwrap().iter().next().unwrap();
+    let (a, b) = (edges[0][0].as_str().unwrap(), edges[0][1].as_str().unwrap());
+    assert!(ip.inpainted(scan, pid, b, a).unwrap().is_some());
+    assert!(ip.inpainted(scan, pid, a, a).unwrap().is_none());
     // obvln-uno's step00 list agrees with the generator's own blockable-edge search.
     let world = World::build(&r.cfg).unwrap();
     for e in &world.episodes {
