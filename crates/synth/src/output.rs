@@ -79,12 +79,12 @@ where
         w.write_all(&(header.len() as u64).to_le_bytes())?;
         w.write_all(&header)?;
         let mut bytes = Vec::with_capacity(size);
-        for i in 0..keys.len() {
+        for (i, key) in keys.iter().enumerate() {
             let values = fill(i);
             if values.len() * 4 != size {
                 return Err(std::io::Error::other(format!(
                     "key {:?}: {} values, expected {}",
-                    keys[i],
+                    key,
                     values.len(),
                     size / 4
                 )));
