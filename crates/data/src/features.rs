@@ -3,6 +3,10 @@
 //!
 //! Views are in MatterSim discrete order (ix = heading_step + 12 * elevation_row), each `dim()`
 //! floats, row-major: `views[ix * dim .. (ix + 1) * dim]`.
+//!
+//! Implementations: [`SafetensorsFeatureStore`] (native, memory-mapped; written by
+//! [`FeatureWriter`] / [`write_features_with`]), [`MemoryFeatureStore`] (tests), and with feature
+//! `hdf5` the converter `hdf5_import::import_hdf5` from the official HDF5 releases.
 
 use std::sync::Arc;
 
