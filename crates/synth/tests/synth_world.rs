@@ -303,6 +303,22 @@ fn features_tokenizer_and_block_lists_match_the_annotations() {
             assert_eq!(theirs.as_array().unwrap(), &mine);
         }
     }
+    // obvln-data's annotation loaders read the R2R splits (unique path_ids) and the block lists.
+    let ann = obvln_data::annotations::load_splits(
+        &r.path.join("R2R"),
+        &["train", "val_seen", "val_unseen"],
+    )
+    .unwrap();
+    assert_eq!(ann.len(), world.episodes.len());
+    obvln_data::annotations::load_redundant_edges(&r.path.join("R2R-UNO/block_edge_list.json"))
+        .unwrap();
+    for n in 1..=3 {
+        let f = r
+            .path
+            .join("R2R-UNO")
+            .join(obvln_data::annotations::block_file_name(n));
+        obvln_data::annotations::load_block_set(&f, Some(n)).unwrap();
+    }
     // Block-1/2/3 sets: every R2R path has a key; entries are [comb, new_path, original, detailed].
     for n in 1..=3 {
         let set = read_json(&r.path.join(format!("R2R-UNO/block_{n}_edge_list.json")));
