@@ -58,10 +58,18 @@ fn resolve(args: &EvalArgs) -> Result<Vec<Target>> {
                 .iter()
                 .map(|n| ckdir.join(n))
                 .find(|p| p.is_dir())
-                .with_context(|| format!("{}: no checkpoint (best_avg_val_unseen or latest)", ckdir.display()))?,
+                .with_context(|| {
+                    format!(
+                        "{}: no checkpoint (best_avg_val_unseen or latest)",
+                        ckdir.display()
+                    )
+                })?,
         };
         out.push(Target {
-            label: run.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default(),
+            label: run
+                .file_name()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_default(),
             cfg,
             weights: ck.join(train::checkpoint::MODEL_FILE),
             run_dir: Some(run.clone()),
@@ -72,8 +80,17 @@ fn resolve(args: &EvalArgs) -> Result<Vec<Target>> {
             bail!("give --run DIR, or --checkpoint C together with --config F");
         };
         let cfg = Config::load(cf)?;
-        let weights = if ck.is_dir() { ck.join(train::checkpoint::MODEL_FILE) } else { ck.clone() };
-        out.push(Target { label: cfg.name.clone(), cfg, weights, run_dir: None });
+        let weights = if ck.is_dir() {
+            ck.join(train::checkpoint::MODEL_FILE)
+        } else {
+            ck.clone()
+        };
+        out.push(Target {
+            label: cfg.name.clone(),
+            cfg,
+            weights,
+            run_dir: None,
+        });
     }
     Ok(out)
 }
@@ -90,12 +107,21 @@ fn eval_target(t: &mut Target, args: &EvalArgs) -> Result<BTreeMap<String, SetMe
         t.cfg.data.max_eval_episodes = args.max_episodes;
     }
     let data = train::data::load(&t.cfg, false)?;
-    let device = DeviceSpec::parse(&t.cfg.device).map_err(anyhow::Error::msg)?.device().map_err(anyhow::Error::msg)?;
+    let device = DeviceSpec::parse(&t.cfg.device)
+        .map_err(anyhow::Error::msg)?
+        .device()
+        .map_err(anyhow::Error::msg)?;
     let mcfg = train::model_config(&t.cfg, data.vocab_size, data.features.dim());
     let mut model = mcfg.init(&device);
-    let report = model.load_official(&t.weights).with_context(|| format!("loading {}", t.weights.display()))?;
+    let report = model
+        .load_official(&t.weights)
+        .with_context(|| format!("loading {}", t.weights.display()))?;
     if !report.missing.is_empty() {
-        tracing::warn!(missing = report.missing.len(), "weights missing in {}", t.weights.display());
+        tracing::warn!(
+            missing = report.missing.len(),
+            "weights missing in {}",
+            t.weights.display()
+        );
     }
     train::evaluate(&model, &data, &t.cfg, &device, true)
 }
@@ -112,12 +138,16 @@ pub fn run(args: EvalArgs) -> Result<()> {
         if rows.len() == 1 {
             obvln_io::atomic_write_json(f, &rows[0].1, Some(2))?;
         } else {
-            let m: BTreeMap<&str, &BTreeMap<String, SetMetrics>> = rows.iter().map(|(l, r)| (l.as_str(), r)).collect();
+            let m: BTreeMap<&str, &BTreeMap<String, SetMetrics>> =
+                rows.iter().map(|(l, r)| (l.as_str(), r)).collect();
             obvln_io::atomic_write_json(f, &m, Some(2))?;
         }
         println!("metrics written to {}", f.display());
     }
-    let plot_dir = args.plots.clone().or_else(|| targets.first().and_then(|t| t.run_dir.clone()));
+    let plot_dir = args
+        .plots
+        .clone()
+        .or_else(|| targets.first().and_then(|t| t.run_dir.clone()));
     if let Some(dir) = plot_dir {
         let sr = dir.join("sr_vs_blocked_edges.png");
         crate::plot::sr_vs_blocks(&sr, &rows)?;
@@ -138,6 +168,100 @@ pub fn run(args: EvalArgs) -> Result<()> {
 
 /// Used by plots: which split to show (val_unseen if present).
 pub fn main_split(res: &BTreeMap<String, SetMetrics>) -> Option<String> {
-    let splits: Vec<String> = res.keys().filter_map(|k| k.split('/').next().map(String::from)).collect();
-    splits.iter().find(|s| s.as_str() == "val_unseen").or(splits.first()).cloned()
+    let splits: Vec<String> = res
+        .keys()
+        .filter_map(|k| k.split('/').next().map(String::from))
+        .collect();
+    splits
+        .iter()
+        .find(|s| s.as_str() == "val_unseen")
+        .or(splits.first())
+        .cloned()
+}
+
+/// `cargo xtask demo`: synthetic world → train Basic and +ObVLN (tiny DUET) → evaluate → table.
+#[derive(Args)]
+pub struct DemoArgs {
+    /// Synthetic data root (generated if absent).
+    #[arg(long, default_value = "data/synthetic")]
+    pub data: PathBuf,
+    /// Training configs, one per setting (row of the table).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "configs/demo.toml,configs/demo_obvln.toml"
+    )]
+    pub configs: Vec<PathBuf>,
+    /// Override the device of every config (cpu, tch-cpu, tch-cuda:N).
+    #[arg(long)]
+    pub device: Option<String>,
+    /// Override `train.iterations` of every config.
+    #[arg(long)]
+    pub iterations: Option<u64>,
+    /// Where to write the metrics JSON (`{"<run>": {"<split>/<set>": …}}`).
+    #[arg(long, default_value = "runs/demo.json")]
+    pub json: PathBuf,
+}
+
+pub fn run_demo(args: DemoArgs) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    if !args.data.join("manifest.json").is_file() {
+        println!(
+            "== generating the synthetic world in {}",
+            args.data.display()
+        );
+        obvln_synth::generate(&obvln_synth::SynthConfig::default(), &args.data)?;
+    }
+    let mut runs = Vec::new();
+    for c in &args.configs {
+        let mut cfg = Config::load(c)?;
+        cfg.data.root = args.data.display().to_string();
+        if let Some(d) = &args.device {
+            cfg.device = d.clone();
+        }
+        if let Some(n) = args.iterations {
+            cfg.train.iterations = n;
+            cfg.train.eval_interval = cfg.train.eval_interval.min(n.max(1));
+        }
+        cfg.validate(c)?;
+        let dir = cfg.run_dir();
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir)
+                .with_context(|| format!("removing old {}", dir.display()))?;
+        }
+        println!(
+            "== training {} ({}, {} iterations, {})",
+            cfg.name,
+            c.display(),
+            cfg.train.iterations,
+            cfg.device
+        );
+        let t = std::time::Instant::now();
+        train::run(
+            &cfg,
+            &train::RunOptions {
+                progress: true,
+                ..Default::default()
+            },
+        )?;
+        println!(
+            "   {} trained in {:.0} s",
+            cfg.name,
+            t.elapsed().as_secs_f64()
+        );
+        runs.push(dir);
+    }
+    println!("== evaluating (best average val_unseen SPL checkpoints)");
+    run(EvalArgs {
+        run: runs,
+        checkpoint: None,
+        config: None,
+        splits: Vec::new(),
+        json: Some(args.json.clone()),
+        plots: args.json.parent().map(|p| p.to_path_buf()),
+        device: args.device.clone(),
+        max_episodes: 0,
+    })?;
+    println!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
+    Ok(())
 }

@@ -37,9 +37,18 @@ pub fn run(args: ExportArgs) -> Result<()> {
     let mut model = mcfg.init(&device);
     let report = model.load_official(&dir.join(train::checkpoint::MODEL_FILE))?;
     if !report.missing.is_empty() {
-        bail!("{}: {} tensors missing (e.g. {})", dir.display(), report.missing.len(), report.missing[0]);
+        bail!(
+            "{}: {} tensors missing (e.g. {})",
+            dir.display(),
+            report.missing.len(),
+            report.missing[0]
+        );
     }
     model.export_official(&args.out)?;
-    println!("exported {} tensors to {}", report.loaded.len(), args.out.display());
+    println!(
+        "exported {} tensors to {}",
+        report.loaded.len(),
+        args.out.display()
+    );
     Ok(())
 }

@@ -44,6 +44,9 @@ enum Command {
     /// Write a trained model in the official key layout (safetensors).
     #[cfg(feature = "model")]
     Export(export::ExportArgs),
+    /// The demo: synthetic world, train Basic and +ObVLN (tiny DUET), evaluate, print the table.
+    #[cfg(feature = "model")]
+    Demo(eval::DemoArgs),
     /// Import the official HDF5 view/inpaint features into safetensors (`features import`, `info`).
     Features(features::FeaturesArgs),
     /// Generate the synthetic world (data root for the demo and tests).
@@ -75,6 +78,8 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         #[cfg(feature = "model")]
         Command::Export(args) => export::run(args),
+        #[cfg(feature = "model")]
+        Command::Demo(args) => eval::run_demo(args),
         Command::Synth(args) => synth::run(args),
         Command::Features(args) => features::run(args),
     }

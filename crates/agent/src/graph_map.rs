@@ -32,7 +32,11 @@ impl FloydGraph {
     }
 
     fn raw(&self, x: &str, y: &str) -> f64 {
-        self.dis.get(x).and_then(|r| r.get(y)).copied().unwrap_or(SENTINEL)
+        self.dis
+            .get(x)
+            .and_then(|r| r.get(y))
+            .copied()
+            .unwrap_or(SENTINEL)
     }
 
     fn touch_row(&mut self, x: &str) {
@@ -47,8 +51,14 @@ impl FloydGraph {
         self.touch_row(y);
         self.dis.get_mut(x).expect("row").insert(y.to_string(), d);
         self.dis.get_mut(y).expect("row").insert(x.to_string(), d);
-        self.point.entry(x.to_string()).or_default().insert(y.to_string(), via.to_string());
-        self.point.entry(y.to_string()).or_default().insert(x.to_string(), via.to_string());
+        self.point
+            .entry(x.to_string())
+            .or_default()
+            .insert(y.to_string(), via.to_string());
+        self.point
+            .entry(y.to_string())
+            .or_default()
+            .insert(x.to_string(), via.to_string());
     }
 
     /// `distance(x, y)`: 0 for x = y, else the stored distance or [`SENTINEL`].
@@ -182,7 +192,12 @@ fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 /// `calculate_vp_rel_pos_fts`: (heading, elevation, xyz distance).
-pub fn rel_pos(a: [f64; 3], b: [f64; 3], base_heading: f64, base_elevation: f64) -> (f64, f64, f64) {
+pub fn rel_pos(
+    a: [f64; 3],
+    b: [f64; 3],
+    base_heading: f64,
+    base_elevation: f64,
+) -> (f64, f64, f64) {
     let dx = b[0] - a[0];
     let dy = b[1] - a[1];
     let dz = b[2] - a[2];
@@ -246,7 +261,13 @@ impl<E: Embed> GraphMap<E> {
     }
 
     /// `update_graph(ob)` with the ObVLN seen-node handling (an empty `seen` gives DUET's version).
-    pub fn update_graph(&mut self, cur: &str, cur_pos: [f64; 3], cands: &[MapCandidate], seen: &[SeenNode]) {
+    pub fn update_graph(
+        &mut self,
+        cur: &str,
+        cur_pos: [f64; 3],
+        cands: &[MapCandidate],
+        seen: &[SeenNode],
+    ) {
         self.set_position(cur, cur_pos);
         for c in cands {
             self.set_position(&c.id, c.position);
@@ -290,12 +311,18 @@ impl<E: Embed> GraphMap<E> {
     pub fn connect_virtual(&mut self, real: &str, virt: &str) {
         self.graph.add_edge(real, virt, 0.0);
         self.graph.mark_visited(virt);
-        match (self.node_entry.get(real).copied(), self.node_entry.get(virt).copied()) {
+        match (
+            self.node_entry.get(real).copied(),
+            self.node_entry.get(virt).copied(),
+        ) {
             (Some(r), Some(v)) => {
                 let sum = self.cells[self.entries[r].cell].add(&self.cells[self.entries[v].cell]);
                 let count = self.entries[r].count + self.entries[v].count;
                 self.cells.push(sum);
-                self.entries.push(Entry { cell: self.cells.len() - 1, count });
+                self.entries.push(Entry {
+                    cell: self.cells.len() - 1,
+                    count,
+                });
                 let e = self.entries.len() - 1;
                 self.node_entry.insert(real.to_string(), e);
                 self.node_entry.insert(virt.to_string(), e);
@@ -326,7 +353,8 @@ impl<E: Embed> GraphMap<E> {
                 }
             };
             this.entries.push(Entry { cell, count: 1 });
-            this.node_entry.insert(vp.to_string(), this.entries.len() - 1);
+            this.node_entry
+                .insert(vp.to_string(), this.entries.len() - 1);
         };
         if rewrite {
             new_entry(self, e);
@@ -387,7 +415,13 @@ impl<E: Embed> GraphMap<E> {
     }
 
     /// `get_pos_fts(cur, vps, heading, elevation)`: 7 features per entry (`None` = [stop]).
-    pub fn pos_fts(&self, cur: &str, vps: &[Option<&str>], heading: f64, elevation: f64) -> Vec<[f32; 7]> {
+    pub fn pos_fts(
+        &self,
+        cur: &str,
+        vps: &[Option<&str>],
+        heading: f64,
+        elevation: f64,
+    ) -> Vec<[f32; 7]> {
         let a = self.position(cur).unwrap_or([0.0; 3]);
         vps.iter()
             .map(|vp| match vp {
@@ -415,7 +449,11 @@ impl<E: Embed> GraphMap<E> {
     pub fn split_visited(&self) -> (Vec<String>, Vec<String>) {
         let (mut v, mut u) = (Vec::new(), Vec::new());
         for k in self.nodes() {
-            if self.graph.visited(k) { v.push(k.to_string()) } else { u.push(k.to_string()) }
+            if self.graph.visited(k) {
+                v.push(k.to_string())
+            } else {
+                u.push(k.to_string())
+            }
         }
         (v, u)
     }
@@ -426,7 +464,10 @@ mod tests {
     use super::*;
 
     fn c(id: &str, p: [f64; 3]) -> MapCandidate {
-        MapCandidate { id: id.into(), position: p }
+        MapCandidate {
+            id: id.into(),
+            position: p,
+        }
     }
 
     #[test]
@@ -466,8 +507,18 @@ mod tests {
     fn graph_map_episode_positions_and_features() {
         // start s at origin; candidates n (north, 2 m) and e (east, 3 m); then move to n, which sees m.
         let mut m: GraphMap<Vec<f64>> = GraphMap::new("s");
-        m.update_graph("s", [0.0, 0.0, 0.0], &[c("n", [0.0, 2.0, 0.0]), c("e", [3.0, 0.0, 0.0])], &[]);
-        m.update_graph("n", [0.0, 2.0, 0.0], &[c("s", [0.0, 0.0, 0.0]), c("m", [0.0, 4.0, 1.0])], &[]);
+        m.update_graph(
+            "s",
+            [0.0, 0.0, 0.0],
+            &[c("n", [0.0, 2.0, 0.0]), c("e", [3.0, 0.0, 0.0])],
+            &[],
+        );
+        m.update_graph(
+            "n",
+            [0.0, 2.0, 0.0],
+            &[c("s", [0.0, 0.0, 0.0]), c("m", [0.0, 4.0, 1.0])],
+            &[],
+        );
         assert_eq!(m.nodes().collect::<Vec<_>>(), vec!["s", "n", "e", "m"]);
         assert_eq!(m.graph.distance("e", "n"), 3.0 + 2.0);
         let dm = (4.0f64 + 1.0).sqrt();
@@ -477,7 +528,13 @@ mod tests {
         assert!((m.graph.distance("s", "m") - (2.0 + dm)).abs() < 1e-12);
         assert_eq!(m.graph.path("s", "m"), vec!["n", "m"]);
         let (v, u) = m.split_visited();
-        assert_eq!((v, u), (vec!["s".to_string(), "n".into()], vec!["e".to_string(), "m".into()]));
+        assert_eq!(
+            (v, u),
+            (
+                vec!["s".to_string(), "n".into()],
+                vec!["e".to_string(), "m".into()]
+            )
+        );
         // position features from n with heading 0: e is at dx=3, dy=-2 => heading pi - asin(3/√13)
         let f = m.pos_fts("n", &[None, Some("e"), Some("n")], 0.0, 0.0);
         assert_eq!(f[0], [0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
@@ -522,7 +579,11 @@ mod tests {
     }
 
     fn seen(id: &str, real: &str, p: [f64; 3]) -> SeenNode {
-        SeenNode { id: id.into(), real_id: real.into(), position: p }
+        SeenNode {
+            id: id.into(),
+            real_id: real.into(),
+            position: p,
+        }
     }
 
     #[test]
@@ -530,7 +591,12 @@ mod tests {
         // a sees blocked neighbour b (virtual v at (0,3,0)); detour a -> d -> b'.
         let mut m: GraphMap<Vec<f64>> = GraphMap::new("a");
         let v = seen("seen_node_a_1", "b", [0.0, 3.0, 0.0]);
-        m.update_graph("a", [0.0, 0.0, 0.0], &[c("d", [2.0, 1.0, 0.0])], std::slice::from_ref(&v));
+        m.update_graph(
+            "a",
+            [0.0, 0.0, 0.0],
+            &[c("d", [2.0, 1.0, 0.0])],
+            std::slice::from_ref(&v),
+        );
         m.update_node_embed("a", vec![1.0], true, None);
         m.update_node_embed("d", vec![4.0], false, Some(1));
         m.update_node_embed(&v.id, vec![6.0], false, Some(2));
@@ -540,13 +606,21 @@ mod tests {
         assert_eq!(m.real_name[&v.id], "b");
         // at d (2.24 m from a, 2.83 m from v) the agent sees the same obstruction from the other side
         let w = seen("seen_node_d_2", "b2", [1.0, 3.5, 0.0]);
-        m.update_graph("d", [2.0, 1.0, 0.0], &[c("a", [0.0, 0.0, 0.0])], std::slice::from_ref(&w));
+        m.update_graph(
+            "d",
+            [2.0, 1.0, 0.0],
+            &[c("a", [0.0, 0.0, 0.0])],
+            std::slice::from_ref(&w),
+        );
         // case 2: d itself observes a seen node, v (observed at a != d) is within θ of d and a.
         assert!(m.graph.visited(&v.id));
         assert_eq!(m.graph.distance("d", &v.id), 0.0);
         // update(d) made v a zero-distance twin of d
         assert!((m.graph.distance("a", &v.id) - 5f64.sqrt()).abs() < 1e-12);
-        assert_eq!(m.graph.path("a", &v.id), vec!["d".to_string(), v.id.clone()]);
+        assert_eq!(
+            m.graph.path("a", &v.id),
+            vec!["d".to_string(), v.id.clone()]
+        );
         // merge: d had [4,1], v [6,1] => shared [10, 2]
         assert_eq!(m.node_embed(&v.id), Some(vec![5.0]));
         assert_eq!(m.node_embed("d"), Some(vec![5.0]));
@@ -565,9 +639,19 @@ mod tests {
     fn graph_map_virtual_node_beyond_theta_stays_unreachable() {
         let mut m: GraphMap<Vec<f64>> = GraphMap::new("a");
         let v = seen("seen_node_a_1", "b", [0.0, 3.0, 0.0]);
-        m.update_graph("a", [0.0, 0.0, 0.0], &[c("d", [0.0, -6.0, 0.0])], std::slice::from_ref(&v));
+        m.update_graph(
+            "a",
+            [0.0, 0.0, 0.0],
+            &[c("d", [0.0, -6.0, 0.0])],
+            std::slice::from_ref(&v),
+        );
         let w = seen("seen_node_d_1", "e", [0.0, -9.0, 0.0]);
-        m.update_graph("d", [0.0, -6.0, 0.0], &[c("a", [0.0, 0.0, 0.0])], std::slice::from_ref(&w));
+        m.update_graph(
+            "d",
+            [0.0, -6.0, 0.0],
+            &[c("a", [0.0, 0.0, 0.0])],
+            std::slice::from_ref(&w),
+        );
         assert!(!m.graph.visited(&v.id) && !m.graph.visited(&w.id));
         assert!(m.graph.distance("d", &v.id) >= UNREACHABLE);
     }

@@ -95,7 +95,10 @@ pub fn clip_grad_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_nor
     let norm = n.total.sqrt();
     let coef = max_norm / (norm + 1e-6);
     if norm.is_finite() && coef < 1.0 {
-        model.visit(&mut Scale { grads, coef: coef as f32 });
+        model.visit(&mut Scale {
+            grads,
+            coef: coef as f32,
+        });
     }
     norm
 }

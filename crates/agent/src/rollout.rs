@@ -61,7 +61,13 @@ pub struct AgentConfig {
 
 impl Default for AgentConfig {
     fn default() -> Self {
-        Self { max_action_len: 15, max_instr_len: 200, graph: GraphMode::Vanilla, theta: 5.0, expert_goal: ExpertGoal::PathEnd }
+        Self {
+            max_action_len: 15,
+            max_instr_len: 200,
+            graph: GraphMode::Vanilla,
+            theta: 5.0,
+            expert_goal: ExpertGoal::PathEnd,
+        }
     }
 }
 
@@ -102,20 +108,39 @@ fn map_seen(ob: &Observation, mode: GraphMode) -> Vec<SeenNode> {
         GraphMode::Virtual => ob
             .seen_nodes
             .iter()
-            .map(|s| SeenNode { id: s.id.clone(), real_id: s.real_viewpoint.clone(), position: s.position })
+            .map(|s| SeenNode {
+                id: s.id.clone(),
+                real_id: s.real_viewpoint.clone(),
+                position: s.position,
+            })
             .collect(),
         GraphMode::Oracle => ob
             .seen_nodes
             .iter()
-            .map(|s| SeenNode { id: s.real_viewpoint.clone(), real_id: s.real_viewpoint.clone(), position: pos64(s.real_position) })
+            .map(|s| SeenNode {
+                id: s.real_viewpoint.clone(),
+                real_id: s.real_viewpoint.clone(),
+                position: pos64(s.real_position),
+            })
             .collect(),
     }
 }
 
 fn update_map(gm: &mut GraphMap<TensorEmbed>, ob: &Observation, mode: GraphMode) {
-    let cands: Vec<MapCandidate> =
-        ob.candidates.iter().map(|c| MapCandidate { id: c.viewpoint.clone(), position: pos64(c.position) }).collect();
-    gm.update_graph(&ob.viewpoint, pos64(ob.position), &cands, &map_seen(ob, mode));
+    let cands: Vec<MapCandidate> = ob
+        .candidates
+        .iter()
+        .map(|c| MapCandidate {
+            id: c.viewpoint.clone(),
+            position: pos64(c.position),
+        })
+        .collect();
+    gm.update_graph(
+        &ob.viewpoint,
+        pos64(ob.position),
+        &cands,
+        &map_seen(ob, mode),
+    );
 }
 
 /// Interns node ids into the integers the model's fusion plan compares.
@@ -146,7 +171,9 @@ fn bool2(data: Vec<bool>, shape: [usize; 2], device: &Device) -> Tensor<2, Bool>
 }
 
 fn host_f32<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, AgentError> {
-    t.into_data().to_vec::<f32>().map_err(|e| AgentError::Tensor(format!("{e:?}")))
+    t.into_data()
+        .to_vec::<f32>()
+        .map_err(|e| AgentError::Tensor(format!("{e:?}")))
 }
 
 /// Sum of cross-entropies with ignore index −100 (`nn.CrossEntropyLoss(reduction='sum')`).
@@ -154,10 +181,19 @@ fn host_f32<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, AgentError> {
 /// logit there never produces a NaN).
 pub fn ce_sum(logits: Tensor<2>, targets: &[i64], device: &Device) -> Tensor<1> {
     let [b, _] = logits.dims();
-    let idx: Vec<i64> = targets.iter().map(|&t| if t == IGNORE { 0 } else { t }).collect();
-    let w: Vec<f32> = targets.iter().map(|&t| if t == IGNORE { 0.0 } else { 1.0 }).collect();
+    let idx: Vec<i64> = targets
+        .iter()
+        .map(|&t| if t == IGNORE { 0 } else { t })
+        .collect();
+    let w: Vec<f32> = targets
+        .iter()
+        .map(|&t| if t == IGNORE { 0.0 } else { 1.0 })
+        .collect();
     let logp = log_softmax(logits, 1).gather(1, int2(idx, [b, 1], device));
-    logp.reshape([b]).mul(Tensor::from_data(TensorData::new(w, [b]), device)).sum().neg()
+    logp.reshape([b])
+        .mul(Tensor::from_data(TensorData::new(w, [b]), device))
+        .sum()
+        .neg()
 }
 
 /// Runs one rollout of `episodes` in `env` (DUET `rollout`). With `train_ml` the teacher labels
@@ -178,7 +214,9 @@ pub fn rollout<R: Rng>(
     if b == 0 {
         return Err(AgentError::EmptyBatch);
     }
-    let eps: Vec<Episode> = (0..b).map(|i| env.episode(i).cloned()).collect::<Result<_, _>>()?;
+    let eps: Vec<Episode> = (0..b)
+        .map(|i| env.episode(i).cloned())
+        .collect::<Result<_, _>>()?;
     let mut gmaps: Vec<GraphMap<TensorEmbed>> = obs
         .iter()
         .map(|ob| {
@@ -191,10 +229,18 @@ pub fn rollout<R: Rng>(
     for (g, ob) in gmaps.iter_mut().zip(&obs) {
         update_map(g, ob, cfg.graph);
     }
-    let mut paths: Vec<Vec<Vec<String>>> = obs.iter().map(|ob| vec![vec![ob.viewpoint.clone()]]).collect();
+    let mut paths: Vec<Vec<Vec<String>>> = obs
+        .iter()
+        .map(|ob| vec![vec![ob.viewpoint.clone()]])
+        .collect();
 
     // language (once per episode)
-    let lt = eps.iter().map(|e| e.instr_encoding.len().min(cfg.max_instr_len)).max().unwrap_or(1).max(1);
+    let lt = eps
+        .iter()
+        .map(|e| e.instr_encoding.len().min(cfg.max_instr_len))
+        .max()
+        .unwrap_or(1)
+        .max(1);
     let mut ids = vec![0i64; b * lt];
     let mut tmask = vec![false; b * lt];
     for (i, e) in eps.iter().enumerate() {
@@ -204,7 +250,10 @@ pub fn rollout<R: Rng>(
         }
     }
     let txt_masks = bool2(tmask, [b, lt], device);
-    let txt_embeds = model.language(LanguageInput { txt_ids: int2(ids, [b, lt], device), txt_masks: txt_masks.clone() });
+    let txt_embeds = model.language(LanguageInput {
+        txt_ids: int2(ids, [b, lt], device),
+        txt_masks: txt_masks.clone(),
+    });
 
     let mut ended = vec![false; b];
     let mut ml_loss: Option<Tensor<1>> = None;
@@ -227,15 +276,26 @@ pub fn rollout<R: Rng>(
         let pout = model.panorama(PanoramaInput {
             view_img_fts: tensor3(pano.img_fts.clone(), [b, lp, dim], device),
             loc_fts: tensor3(pano.loc_fts.clone(), [b, lp, 7], device),
-            nav_types: int2(pano.nav_types.iter().map(|&x| x as i64).collect(), [b, lp], device),
+            nav_types: int2(
+                pano.nav_types.iter().map(|&x| x as i64).collect(),
+                [b, lp],
+                device,
+            ),
             view_lens: pano.lens.clone(),
         })?;
         let pano_embeds = pout.pano_embeds;
         let d = pano_embeds.dims()[2];
         let pm = pout.pano_masks.float().unsqueeze_dim::<3>(2);
-        let avg = (pano_embeds.clone() * pm.clone()).sum_dim(1).reshape([b, d])
+        let avg = (pano_embeds.clone() * pm.clone())
+            .sum_dim(1)
+            .reshape([b, d])
             / pm.sum_dim(1).reshape([b, 1]);
-        let token = |i: usize, j: usize| pano_embeds.clone().slice([i..i + 1, j..j + 1, 0..d]).reshape([d]);
+        let token = |i: usize, j: usize| {
+            pano_embeds
+                .clone()
+                .slice([i..i + 1, j..j + 1, 0..d])
+                .reshape([d])
+        };
 
         // 2. map update (node embeddings)
         for i in 0..b {
@@ -245,7 +305,12 @@ pub fn rollout<R: Rng>(
             let g = &mut gmaps[i];
             g.clear_slots();
             let cur = obs[i].viewpoint.clone();
-            g.update_node_embed(&cur, TensorEmbed(avg.clone().slice([i..i + 1, 0..d]).reshape([d])), true, None);
+            g.update_node_embed(
+                &cur,
+                TensorEmbed(avg.clone().slice([i..i + 1, 0..d]).reshape([d])),
+                true,
+                None,
+            );
             let n_cand = pano.cand_vpids[i].len();
             for (j, c) in pano.cand_vpids[i].iter().enumerate() {
                 if !g.graph.visited(c) {
@@ -255,7 +320,12 @@ pub fn rollout<R: Rng>(
             for s in map_seen(&obs[i], cfg.graph) {
                 if !g.graph.visited(&s.id) {
                     // quirk: every seen node takes the FIRST seen-node token
-                    g.update_node_embed(&s.id, TensorEmbed(token(i, n_cand)), false, Some(n_cand as u64));
+                    g.update_node_embed(
+                        &s.id,
+                        TensorEmbed(token(i, n_cand)),
+                        false,
+                        Some(n_cand as u64),
+                    );
                 }
             }
         }
@@ -270,8 +340,15 @@ pub fn rollout<R: Rng>(
             let g = &gmaps[i];
             let cur = &obs[i].viewpoint;
             let (vis, unvis) = g.split_visited();
-            let unr: Vec<bool> = unvis.iter().map(|k| g.graph.distance(cur, k) >= UNREACHABLE).collect();
-            no_vp_left[i] = if masked { unr.iter().all(|&u| u) } else { unvis.is_empty() };
+            let unr: Vec<bool> = unvis
+                .iter()
+                .map(|k| g.graph.distance(cur, k) >= UNREACHABLE)
+                .collect();
+            no_vp_left[i] = if masked {
+                unr.iter().all(|&u| u)
+            } else {
+                unvis.is_empty()
+            };
             let mut vp = vec![None];
             vp.extend(vis.iter().cloned().map(Some));
             vp.extend(unvis.iter().cloned().map(Some));
@@ -299,7 +376,11 @@ pub fn rollout<R: Rng>(
             let n = vp.len();
             let mut rows = vec![zeros_d.clone()];
             for v in vp.iter().skip(1).flatten() {
-                rows.push(g.node_embed(v).map(|e| e.0).unwrap_or_else(|| zeros_d.clone()));
+                rows.push(
+                    g.node_embed(v)
+                        .map(|e| e.0)
+                        .unwrap_or_else(|| zeros_d.clone()),
+                );
             }
             rows.extend(std::iter::repeat_n(zeros_d.clone(), lg - n));
             img_rows.push(Tensor::stack(rows, 0));
@@ -314,7 +395,10 @@ pub fn rollout<R: Rng>(
             }
             for j in 1..n {
                 for k in (j + 1)..n {
-                    let dd = g.graph.distance(vp[j].as_deref().unwrap_or(""), vp[k].as_deref().unwrap_or("")) as f32;
+                    let dd = g.graph.distance(
+                        vp[j].as_deref().unwrap_or(""),
+                        vp[k].as_deref().unwrap_or(""),
+                    ) as f32;
                     pair[i * lg * lg + j * lg + k] = dd;
                     pair[i * lg * lg + k * lg + j] = dd;
                 }
@@ -330,8 +414,16 @@ pub fn rollout<R: Rng>(
         for i in 0..b {
             let g = &gmaps[i];
             let ob = &obs[i];
-            let start = g.pos_fts(&ob.viewpoint, &[Some(g.start_vp.as_str())], ob.heading, ob.elevation)[0];
-            let crefs: Vec<Option<&str>> = pano.cand_vpids[i].iter().map(|c| Some(c.as_str())).collect();
+            let start = g.pos_fts(
+                &ob.viewpoint,
+                &[Some(g.start_vp.as_str())],
+                ob.heading,
+                ob.elevation,
+            )[0];
+            let crefs: Vec<Option<&str>> = pano.cand_vpids[i]
+                .iter()
+                .map(|c| Some(c.as_str()))
+                .collect();
             let cf = g.pos_fts(&ob.viewpoint, &crefs, ob.heading, ob.elevation);
             for r in 0..lv {
                 let o = (i * lv + r) * 14;
@@ -346,9 +438,18 @@ pub fn rollout<R: Rng>(
             c.extend(pano.cand_vpids[i].iter().map(|v| Some(node_ids.get(v))));
             vp_cands.push(c);
         }
-        let gmap_int: Vec<Vec<Option<i64>>> =
-            gmap_vpids.iter().map(|vp| vp.iter().map(|v| v.as_deref().map(|s| node_ids.get(s))).collect()).collect();
-        let vp_img_embeds = Tensor::cat(vec![Tensor::<3>::zeros([b, 1, d], device), pano_embeds.clone()], 1);
+        let gmap_int: Vec<Vec<Option<i64>>> = gmap_vpids
+            .iter()
+            .map(|vp| {
+                vp.iter()
+                    .map(|v| v.as_deref().map(|s| node_ids.get(s)))
+                    .collect()
+            })
+            .collect();
+        let vp_img_embeds = Tensor::cat(
+            vec![Tensor::<3>::zeros([b, 1, d], device), pano_embeds.clone()],
+            1,
+        );
 
         let nav = model.navigation(NavigationInput {
             txt_embeds: txt_embeds.clone(),
@@ -405,7 +506,11 @@ pub fn rollout<R: Rng>(
                 );
                 // a label on a masked (−inf) entry would give an infinite loss: ignore it
                 targets[i] = if a >= 0 && host_logits[i * lg + a as usize].is_infinite() {
-                    tracing::debug!(item = i, label = a, "teacher label on a masked entry; ignored");
+                    tracing::debug!(
+                        item = i,
+                        label = a,
+                        "teacher label on a masked entry; ignored"
+                    );
                     IGNORE
                 } else {
                     a
@@ -437,7 +542,11 @@ pub fn rollout<R: Rng>(
                     best
                 }
                 Feedback::Sample => {
-                    let h: f64 = row.iter().filter(|&&p| p > 0.0).map(|&p| -(p as f64) * (p as f64).ln()).sum();
+                    let h: f64 = row
+                        .iter()
+                        .filter(|&&p| p > 0.0)
+                        .map(|&p| -(p as f64) * (p as f64).ln())
+                        .sum();
                     entropy += h / b as f64;
                     let u: f32 = rng.random();
                     let mut acc = 0f32;
@@ -459,7 +568,9 @@ pub fn rollout<R: Rng>(
         let mut just_ended = vec![false; b];
         for i in 0..b {
             let stop = match feedback {
-                Feedback::Teacher | Feedback::Sample => eps[i].path.last() == Some(&obs[i].viewpoint),
+                Feedback::Teacher | Feedback::Sample => {
+                    eps[i].path.last() == Some(&obs[i].viewpoint)
+                }
                 Feedback::Argmax => a_t[i] == 0,
             };
             if stop || ended[i] || no_vp_left[i] || t == cfg.max_action_len - 1 {

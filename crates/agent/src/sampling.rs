@@ -28,13 +28,21 @@ pub enum Strategy {
     /// Instruction-wise: per item, one path uniformly among the R2R path and its obstructed copies.
     InstructionWise,
     /// ObVLN curriculum: α(t) = min(α_max, t / c · α_max).
-    Curriculum { alpha_max: f64, c: f64, unit: CurriculumUnit },
+    Curriculum {
+        alpha_max: f64,
+        c: f64,
+        unit: CurriculumUnit,
+    },
 }
 
 impl Strategy {
     /// The released ObVLN schedule: α_max 0.5, c = 20000 env resets.
     pub fn released_curriculum() -> Self {
-        Strategy::Curriculum { alpha_max: 0.5, c: 20000.0, unit: CurriculumUnit::Resets }
+        Strategy::Curriculum {
+            alpha_max: 0.5,
+            c: 20000.0,
+            unit: CurriculumUnit::Resets,
+        }
     }
 
     /// The obstruction probability α at reset number `resets` (0-based, counted before this
@@ -48,7 +56,11 @@ impl Strategy {
                     CurriculumUnit::Resets => resets,
                     CurriculumUnit::Iterations => iteration,
                 } as f64;
-                if c <= 0.0 { alpha_max } else { alpha_max.min(t / c * alpha_max) }
+                if c <= 0.0 {
+                    alpha_max
+                } else {
+                    alpha_max.min(t / c * alpha_max)
+                }
             }
         }
     }
@@ -104,7 +116,11 @@ mod tests {
         assert_eq!(s.alpha(4000, 0), 0.1);
         assert_eq!(s.alpha(20000, 0), 0.5);
         assert_eq!(s.alpha(100000, 0), 0.5);
-        let p = Strategy::Curriculum { alpha_max: 0.5, c: 20000.0, unit: CurriculumUnit::Iterations };
+        let p = Strategy::Curriculum {
+            alpha_max: 0.5,
+            c: 20000.0,
+            unit: CurriculumUnit::Iterations,
+        };
         assert_eq!(p.alpha(999, 10000), 0.25);
         assert_eq!(p.alpha(0, 30000), 0.5);
         assert_eq!(Strategy::TaskWise { alpha: 0.3 }.alpha(5, 5), 0.3);
@@ -147,7 +163,17 @@ mod tests {
     #[test]
     fn sampling_pathwise_union() {
         let u = expand_pathwise(&[2, 0, 1]);
-        assert_eq!(u, vec![(0, None), (0, Some(0)), (0, Some(1)), (1, None), (2, None), (2, Some(0))]);
+        assert_eq!(
+            u,
+            vec![
+                (0, None),
+                (0, Some(0)),
+                (0, Some(1)),
+                (1, None),
+                (2, None),
+                (2, Some(0))
+            ]
+        );
         // share of obstructed episodes = 3/6: paths with many entries dominate
         assert_eq!(u.iter().filter(|(_, e)| e.is_some()).count(), 3);
     }

@@ -86,18 +86,22 @@ mod tests {
     }
 
     fn ids(v: &[&str]) -> Vec<Option<String>> {
-        std::iter::once(None).chain(v.iter().map(|x| Some(x.to_string()))).collect()
+        std::iter::once(None)
+            .chain(v.iter().map(|x| Some(x.to_string())))
+            .collect()
     }
 
     /// Line graph A=0, B=1, C=2, D=3 (metres along x), E off-line at 10.
     fn d(a: &str, b: &str) -> f64 {
-        let x = |n: &str| -> f64 { match n {
-            "A" => 0.0,
-            "B" => 1.0,
-            "C" => 2.0,
-            "D" => 3.0,
-            _ => 10.0,
-        } };
+        let x = |n: &str| -> f64 {
+            match n {
+                "A" => 0.0,
+                "B" => 1.0,
+                "C" => 2.0,
+                "D" => 3.0,
+                _ => 10.0,
+            }
+        };
         (x(a) - x(b)).abs()
     }
 
@@ -121,9 +125,15 @@ mod tests {
         assert_eq!(teacher_action(&mk(2, "C"), d, |_, _| 0.0), 0); // last index: stop
         // next node not in the map (new_path quirk): label 0
         let gt2 = s(&["A", "X"]);
-        let i = TeacherInput { gt_path: &gt2, ..mk(0, "A") };
+        let i = TeacherInput {
+            gt_path: &gt2,
+            ..mk(0, "A")
+        };
         assert_eq!(teacher_action(&i, d, |_, _| 0.0), 0);
-        let e = TeacherInput { ended: true, ..mk(0, "A") };
+        let e = TeacherInput {
+            ended: true,
+            ..mk(0, "A")
+        };
         assert_eq!(teacher_action(&e, d, |_, _| 0.0), IGNORE);
     }
 
@@ -150,10 +160,18 @@ mod tests {
         assert_eq!(teacher_action(&at, d, map), 0);
         // nothing selectable: ignored
         let vp2 = ids(&["A", "V"]);
-        let none = TeacherInput { vpids: &vp2, visited: &[false, true, false], ..inp };
+        let none = TeacherInput {
+            vpids: &vp2,
+            visited: &[false, true, false],
+            ..inp
+        };
         assert_eq!(teacher_action(&none, d, map), IGNORE);
         // goal differs from gt_path end (ObVLN endpoint): at gt end still stop
-        let ob = TeacherInput { goal: "E", cur: "D", ..inp };
+        let ob = TeacherInput {
+            goal: "E",
+            cur: "D",
+            ..inp
+        };
         assert_eq!(teacher_action(&ob, d, map), 0);
         let ob = TeacherInput { goal: "E", ..inp };
         assert_eq!(teacher_action(&ob, d, map), 2); // E (index 2): 0 + 10 ties C: 8 + 2, first wins
@@ -161,7 +179,10 @@ mod tests {
 
     #[test]
     fn teacher_loop_erase() {
-        assert_eq!(loop_erase(&s(&["A", "B", "C", "B", "D"])), s(&["A", "B", "D"]));
+        assert_eq!(
+            loop_erase(&s(&["A", "B", "C", "B", "D"])),
+            s(&["A", "B", "D"])
+        );
         assert_eq!(loop_erase(&s(&["A", "B"])), s(&["A", "B"]));
     }
 }

@@ -58,8 +58,15 @@ pub fn save(
     state: &TrainState,
     config_toml: &str,
 ) -> Result<()> {
-    let name = dir.file_name().context("checkpoint dir has no name")?.to_string_lossy().to_string();
-    let parent = dir.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+    let name = dir
+        .file_name()
+        .context("checkpoint dir has no name")?
+        .to_string_lossy()
+        .to_string();
+    let parent = dir
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."));
     fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
     let tmp = parent.join(format!(".{name}.tmp.{}", std::process::id()));
     let _ = fs::remove_dir_all(&tmp);
@@ -68,7 +75,9 @@ pub fn save(
         let bytes = model.export_official_bytes()?;
         obvln_io::atomic_write_bytes(&tmp.join(MODEL_FILE), &bytes)?;
         if let Some(o) = optim {
-            let ob = o.into_bytes().map_err(|e| anyhow::anyhow!("optimizer state: {e}"))?;
+            let ob = o
+                .into_bytes()
+                .map_err(|e| anyhow::anyhow!("optimizer state: {e}"))?;
             obvln_io::atomic_write_bytes(&tmp.join(OPTIM_FILE), &ob)?;
         }
         obvln_io::atomic_write_json(&tmp.join(STATE_FILE), state, Some(2))?;
@@ -99,7 +108,12 @@ pub fn load_model(dir: &Path, model: &mut GlocalTextPathNavCMT) -> Result<()> {
     let f = dir.join(MODEL_FILE);
     let report = model.load_official(&f)?;
     if !report.missing.is_empty() {
-        anyhow::bail!("{}: {} model tensors missing, e.g. {}", f.display(), report.missing.len(), report.missing[0]);
+        anyhow::bail!(
+            "{}: {} model tensors missing, e.g. {}",
+            f.display(),
+            report.missing.len(),
+            report.missing[0]
+        );
     }
     Ok(())
 }
@@ -108,5 +122,7 @@ pub fn load_model(dir: &Path, model: &mut GlocalTextPathNavCMT) -> Result<()> {
 pub fn load_optimizer(dir: &Path, optim: ModuleOptimizer) -> Result<ModuleOptimizer> {
     let f = dir.join(OPTIM_FILE);
     let bytes = fs::read(&f).with_context(|| format!("reading {}", f.display()))?;
-    optim.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))
+    optim
+        .from_bytes(Bytes::from_bytes_vec(bytes))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))
 }

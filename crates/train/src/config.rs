@@ -18,7 +18,11 @@ pub enum ConfigError {
     #[error("{file}: {message}")]
     Parse { file: PathBuf, message: String },
     #[error("{file}: key `{key}`: {problem}")]
-    Invalid { file: PathBuf, key: String, problem: String },
+    Invalid {
+        file: PathBuf,
+        key: String,
+        problem: String,
+    },
 }
 
 /// Whole run configuration (`configs/*.toml`).
@@ -329,7 +333,9 @@ impl DeviceSpec {
             "tch-cpu" => Ok(Self::TchCpu),
             _ => match s.strip_prefix("tch-cuda:").map(str::parse::<usize>) {
                 Some(Ok(n)) => Ok(Self::TchCuda(n)),
-                _ => Err(format!("unknown device {s:?}; expected cpu, tch-cpu or tch-cuda:N")),
+                _ => Err(format!(
+                    "unknown device {s:?}; expected cpu, tch-cpu or tch-cuda:N"
+                )),
             },
         }
     }
@@ -351,34 +357,57 @@ impl DeviceSpec {
 impl Config {
     /// Reads and validates a TOML file.
     pub fn load(file: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(file).map_err(|source| ConfigError::Read { file: file.into(), source })?;
+        let text = std::fs::read_to_string(file).map_err(|source| ConfigError::Read {
+            file: file.into(),
+            source,
+        })?;
         Self::from_toml(&text, file)
     }
 
     /// Parses and validates TOML text; `file` names the source in errors.
     pub fn from_toml(text: &str, file: &Path) -> Result<Config, ConfigError> {
-        let c: Config =
-            toml::from_str(text).map_err(|e| ConfigError::Parse { file: file.into(), message: e.to_string() })?;
+        let c: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.into(),
+            message: e.to_string(),
+        })?;
         c.validate(file)?;
         Ok(c)
     }
 
     /// Semantic checks (ranges and names); the data itself is checked when loaded.
     pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
-        let bad = |key: &str, problem: String| Err(ConfigError::Invalid { file: file.into(), key: key.into(), problem });
+        let bad = |key: &str, problem: String| {
+            Err(ConfigError::Invalid {
+                file: file.into(),
+                key: key.into(),
+                problem,
+            })
+        };
         if self.name.is_empty() || self.name.contains(['/', '\\']) {
-            return bad("name", format!("{:?} must be a non-empty file name", self.name));
+            return bad(
+                "name",
+                format!("{:?} must be a non-empty file name", self.name),
+            );
         }
         if let Err(e) = DeviceSpec::parse(&self.device) {
             return bad("device", e);
         }
         if !matches!(self.model.preset.as_str(), "tiny" | "base") {
-            return bad("model.preset", format!("{:?}: expected \"tiny\" or \"base\"", self.model.preset));
+            return bad(
+                "model.preset",
+                format!("{:?}: expected \"tiny\" or \"base\"", self.model.preset),
+            );
         }
         if self.model.require_checkpoint && self.model.checkpoint.is_empty() {
-            return bad("model.checkpoint", "required (model.require_checkpoint = true) but empty".into());
+            return bad(
+                "model.checkpoint",
+                "required (model.require_checkpoint = true) but empty".into(),
+            );
         }
-        for (k, v) in [("model.feat_dropout", self.model.feat_dropout), ("model.dropout", self.model.dropout)] {
+        for (k, v) in [
+            ("model.feat_dropout", self.model.feat_dropout),
+            ("model.dropout", self.model.dropout),
+        ] {
             if let Some(p) = v
                 && !(0.0..1.0).contains(&p)
             {
@@ -401,7 +430,13 @@ impl Config {
             return bad("train.log_every", "must be ≥ 1".into());
         }
         if !matches!(self.train.algorithm.as_str(), "dagger" | "imitation") {
-            return bad("train.algorithm", format!("{:?}: expected \"dagger\" or \"imitation\"", self.train.algorithm));
+            return bad(
+                "train.algorithm",
+                format!(
+                    "{:?}: expected \"dagger\" or \"imitation\"",
+                    self.train.algorithm
+                ),
+            );
         }
         if !(self.train.ml_weight >= 0.0) {
             return bad("train.ml_weight", "must be ≥ 0".into());
@@ -412,7 +447,10 @@ impl Config {
         if !(self.optim.weight_decay >= 0.0) {
             return bad("optim.weight_decay", "must be ≥ 0".into());
         }
-        for (k, v) in [("optim.beta1", self.optim.beta1), ("optim.beta2", self.optim.beta2)] {
+        for (k, v) in [
+            ("optim.beta1", self.optim.beta1),
+            ("optim.beta2", self.optim.beta2),
+        ] {
             if !(0.0..1.0).contains(&v) {
                 return bad(k, format!("{v} not in [0, 1)"));
             }
@@ -423,7 +461,13 @@ impl Config {
         if self.data.max_instr_len < 2 {
             return bad("data.max_instr_len", "must be ≥ 2".into());
         }
-        if self.data.eval_blocks.iter().chain(&self.data.train_blocks).any(|&x| x == 0) {
+        if self
+            .data
+            .eval_blocks
+            .iter()
+            .chain(&self.data.train_blocks)
+            .any(|&x| x == 0)
+        {
             return bad("data.train_blocks", "block counts start at 1".into());
         }
         match self.sampling {
@@ -441,7 +485,10 @@ impl Config {
             _ => {}
         }
         if self.sampling != Strategy::None && self.data.train_blocks.is_empty() {
-            return bad("data.train_blocks", "empty, but the sampling strategy uses obstructed episodes".into());
+            return bad(
+                "data.train_blocks",
+                "empty, but the sampling strategy uses obstructed episodes".into(),
+            );
         }
         Ok(())
     }
@@ -449,7 +496,12 @@ impl Config {
     /// The data root (`$VLN_DATA_DIR` expanded).
     pub fn data_root(&self) -> Result<PathBuf, String> {
         if self.data.root == "$VLN_DATA_DIR" {
-            obvln_io::data_dir().ok_or_else(|| format!("data.root is $VLN_DATA_DIR but {} is not set", obvln_io::DATA_DIR_ENV))
+            obvln_io::data_dir().ok_or_else(|| {
+                format!(
+                    "data.root is $VLN_DATA_DIR but {} is not set",
+                    obvln_io::DATA_DIR_ENV
+                )
+            })
         } else {
             Ok(PathBuf::from(&self.data.root))
         }
@@ -474,7 +526,17 @@ mod tests {
     #[test]
     fn config_defaults_are_the_released_hyper_parameters() {
         let c = parse("").unwrap();
-        assert_eq!(c.optim, OptimConfig { lr: 1e-5, weight_decay: 0.01, beta1: 0.9, beta2: 0.999, eps: 1e-8, clip_norm: 40.0 });
+        assert_eq!(
+            c.optim,
+            OptimConfig {
+                lr: 1e-5,
+                weight_decay: 0.01,
+                beta1: 0.9,
+                beta2: 0.999,
+                eps: 1e-8,
+                clip_norm: 40.0
+            }
+        );
         assert_eq!(c.train.batch_size, 8);
         assert_eq!(c.train.ml_weight, 0.2);
         assert_eq!(c.sampling, Strategy::None);
@@ -490,15 +552,27 @@ mod tests {
         assert!(e.contains("train.batch_size"), "{e}");
         let e = parse("device = \"gpu\"\n").unwrap_err().to_string();
         assert!(e.contains("device") && e.contains("tch-cuda:N"), "{e}");
-        let e = parse("[sampling]\nkind = \"curriculum\"\nalpha_max = 2.0\nc = 10.0\nunit = \"resets\"\n").unwrap_err().to_string();
+        let e = parse(
+            "[sampling]\nkind = \"curriculum\"\nalpha_max = 2.0\nc = 10.0\nunit = \"resets\"\n",
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("sampling.alpha_max"), "{e}");
-        let e = parse("[sampling]\nkind = \"sometimes\"\n").unwrap_err().to_string();
+        let e = parse("[sampling]\nkind = \"sometimes\"\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("sometimes"), "{e}");
-        let e = parse("[model]\npreset = \"huge\"\n").unwrap_err().to_string();
+        let e = parse("[model]\npreset = \"huge\"\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("model.preset"), "{e}");
-        let e = parse("[model]\nrequire_checkpoint = true\n").unwrap_err().to_string();
+        let e = parse("[model]\nrequire_checkpoint = true\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("model.checkpoint"), "{e}");
-        let e = Config::from_toml("[data]\nroot = \"x\"\n", Path::new("y.toml")).unwrap_err().to_string();
+        let e = Config::from_toml("[data]\nroot = \"x\"\n", Path::new("y.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("name"), "{e}");
     }
 
@@ -513,7 +587,12 @@ mod tests {
     #[test]
     fn shipped_configs_parse() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
-        for f in ["demo.toml", "duet_basic.toml", "duet_oe.toml", "duet_obvln.toml"] {
+        for f in [
+            "demo.toml",
+            "duet_basic.toml",
+            "duet_oe.toml",
+            "duet_obvln.toml",
+        ] {
             let p = dir.join(f);
             if p.exists() {
                 Config::load(&p).unwrap_or_else(|e| panic!("{e}"));

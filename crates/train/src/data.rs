@@ -7,7 +7,9 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use obvln_agent::teacher::loop_erase;
-use obvln_data::annotations::{BlockEntry, BlockSets, InstructionItem, construct_instrs, load_paths, load_splits, split_file};
+use obvln_data::annotations::{
+    BlockEntry, BlockSets, InstructionItem, construct_instrs, load_paths, load_splits, split_file,
+};
 use obvln_data::features::{FeatureError, FeatureStore, InpaintStore, NUM_VIEWS, ViewFeatures};
 use obvln_data::tokenizer::BertTokenizer;
 use obvln_env::{Episode, Fidelity, World};
@@ -26,33 +28,51 @@ pub struct MemFeatures {
 
 impl MemFeatures {
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).with_context(|| format!("reading features {}", path.display()))?;
-        let st = safetensors::SafeTensors::deserialize(&bytes).with_context(|| format!("{}: not safetensors", path.display()))?;
+        let bytes =
+            std::fs::read(path).with_context(|| format!("reading features {}", path.display()))?;
+        let st = safetensors::SafeTensors::deserialize(&bytes)
+            .with_context(|| format!("{}: not safetensors", path.display()))?;
         let mut map = HashMap::new();
         let mut dim = 0;
         for (k, v) in st.tensors() {
             let shape = v.shape();
             if shape.len() != 2 || shape[0] != NUM_VIEWS {
-                bail!("{}: key {k:?} has shape {shape:?}, expected [36, dim]", path.display());
+                bail!(
+                    "{}: key {k:?} has shape {shape:?}, expected [36, dim]",
+                    path.display()
+                );
             }
             if dim != 0 && shape[1] != dim {
-                bail!("{}: key {k:?} has dim {}, others {dim}", path.display(), shape[1]);
+                bail!(
+                    "{}: key {k:?} has dim {}, others {dim}",
+                    path.display(),
+                    shape[1]
+                );
             }
             dim = shape[1];
             let data: Vec<f32> = match v.dtype() {
-                safetensors::Dtype::F32 => {
-                    v.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
-                }
+                safetensors::Dtype::F32 => v
+                    .data()
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
                 safetensors::Dtype::F64 => v
                     .data()
                     .chunks_exact(8)
                     .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")) as f32)
                     .collect(),
-                d => bail!("{}: key {k:?} has dtype {d:?}, expected F32 or F64", path.display()),
+                d => bail!(
+                    "{}: key {k:?} has dtype {d:?}, expected F32 or F64",
+                    path.display()
+                ),
             };
             map.insert(k.to_string(), Arc::from(data));
         }
-        Ok(Self { file: path.display().to_string(), dim, map })
+        Ok(Self {
+            file: path.display().to_string(),
+            dim,
+            map,
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -70,7 +90,10 @@ impl FeatureStore for MemFeatures {
     }
     fn views(&self, scan: &str, viewpoint: &str) -> Result<ViewFeatures, FeatureError> {
         let key = obvln_data::features::view_key(scan, viewpoint);
-        self.map.get(&key).cloned().ok_or(FeatureError::MissingKey { file: self.file.clone(), key })
+        self.map.get(&key).cloned().ok_or(FeatureError::MissingKey {
+            file: self.file.clone(),
+            key,
+        })
     }
 }
 
@@ -78,8 +101,19 @@ impl InpaintStore for MemFeatures {
     fn dim(&self) -> usize {
         self.dim
     }
-    fn inpainted(&self, scan: &str, path_id: &str, here: &str, other: &str) -> Result<Option<ViewFeatures>, FeatureError> {
-        Ok(self.map.get(&obvln_data::features::inpaint_key(scan, path_id, here, other)).cloned())
+    fn inpainted(
+        &self,
+        scan: &str,
+        path_id: &str,
+        here: &str,
+        other: &str,
+    ) -> Result<Option<ViewFeatures>, FeatureError> {
+        Ok(self
+            .map
+            .get(&obvln_data::features::inpaint_key(
+                scan, path_id, here, other,
+            ))
+            .cloned())
     }
 }
 
@@ -109,7 +143,13 @@ pub fn r2r_episode(it: &InstructionItem, instr_id: String) -> Episode {
 
 /// The obstructed copy `"{instr_id}_{x}_{k}"`. `reference`: teacher path = `new_path` (released);
 /// `paper`: the walkable `detailed_path` (loops erased), which ends at the R2R goal.
-pub fn block_episode(it: &InstructionItem, x: usize, k: usize, e: &BlockEntry, fidelity: Fidelity) -> Episode {
+pub fn block_episode(
+    it: &InstructionItem,
+    x: usize,
+    k: usize,
+    e: &BlockEntry,
+    fidelity: Fidelity,
+) -> Episode {
     let path = match fidelity {
         Fidelity::Reference => e.new_path.clone(),
         Fidelity::Paper => loop_erase(&e.detailed_path),
@@ -145,7 +185,10 @@ pub struct Data {
 pub fn missing_inputs(cfg: &Config, root: &Path, with_train: bool) -> Vec<String> {
     let mut miss = Vec::new();
     if !root.join("connectivity").is_dir() {
-        miss.push(format!("{}/connectivity/ (Matterport3D navigation graphs)", root.display()));
+        miss.push(format!(
+            "{}/connectivity/ (Matterport3D navigation graphs)",
+            root.display()
+        ));
     }
     let r2r = root.join("R2R");
     let mut splits: Vec<&str> = cfg.data.eval_splits.iter().map(String::as_str).collect();
@@ -154,17 +197,29 @@ pub fn missing_inputs(cfg: &Config, root: &Path, with_train: bool) -> Vec<String
     }
     for s in splits {
         if split_file(&r2r, s).is_err() {
-            miss.push(format!("{}/R2R_{s}.json (or R2R_{s}_enc.json)", r2r.display()));
+            miss.push(format!(
+                "{}/R2R_{s}.json (or R2R_{s}_enc.json)",
+                r2r.display()
+            ));
         }
     }
     if !root.join("tokenizer").join("tokenizer.json").is_file() {
         miss.push(format!("{}/tokenizer/tokenizer.json", root.display()));
     }
     if !root.join(&cfg.data.features).is_file() {
-        miss.push(format!("{} (data.features: view features, safetensors [36, dim] per \"scan_vp\")", root.join(&cfg.data.features).display()));
+        miss.push(format!(
+            "{} (data.features: view features, safetensors [36, dim] per \"scan_vp\")",
+            root.join(&cfg.data.features).display()
+        ));
     }
-    if cfg.data.use_inpaint && !cfg.data.inpaint_features.is_empty() && !root.join(&cfg.data.inpaint_features).is_file() {
-        miss.push(format!("{} (data.inpaint_features; set data.use_inpaint = false to train without)", root.join(&cfg.data.inpaint_features).display()));
+    if cfg.data.use_inpaint
+        && !cfg.data.inpaint_features.is_empty()
+        && !root.join(&cfg.data.inpaint_features).is_file()
+    {
+        miss.push(format!(
+            "{} (data.inpaint_features; set data.use_inpaint = false to train without)",
+            root.join(&cfg.data.inpaint_features).display()
+        ));
     }
     let mut xs: Vec<usize> = cfg.data.eval_blocks.clone();
     if with_train {
@@ -173,16 +228,24 @@ pub fn missing_inputs(cfg: &Config, root: &Path, with_train: bool) -> Vec<String
     xs.sort();
     xs.dedup();
     for x in xs {
-        let f = root.join("R2R-UNO").join(obvln_data::annotations::block_file_name(x));
+        let f = root
+            .join("R2R-UNO")
+            .join(obvln_data::annotations::block_file_name(x));
         if !f.is_file() {
             miss.push(format!("{} (R2R-UNO Block-{x})", f.display()));
         }
     }
     if !cfg.data.aug.is_empty() && !root.join(&cfg.data.aug).is_file() {
-        miss.push(format!("{} (data.aug: PREVALENT augmentation; \"\" to train without)", root.join(&cfg.data.aug).display()));
+        miss.push(format!(
+            "{} (data.aug: PREVALENT augmentation; \"\" to train without)",
+            root.join(&cfg.data.aug).display()
+        ));
     }
     if !cfg.model.checkpoint.is_empty() && !Path::new(&cfg.model.checkpoint).is_file() {
-        miss.push(format!("{} (model.checkpoint: official pretrained DUET, e.g. model_step_*.pt)", cfg.model.checkpoint));
+        miss.push(format!(
+            "{} (model.checkpoint: official pretrained DUET, e.g. model_step_*.pt)",
+            cfg.model.checkpoint
+        ));
     }
     miss
 }
@@ -193,7 +256,11 @@ fn pools(items: Vec<InstructionItem>, blocks: &BlockSets, xs: &[usize]) -> Vec<T
         .map(|item| {
             let mut pool = Vec::new();
             for &x in xs {
-                for (k, e) in blocks.entries(x, &item.scan, item.path_id).iter().enumerate() {
+                for (k, e) in blocks
+                    .entries(x, &item.scan, item.path_id)
+                    .iter()
+                    .enumerate()
+                {
                     pool.push((x, k, e.clone()));
                 }
             }
@@ -224,7 +291,10 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
     for s in &splits {
         let paths = load_splits(&r2r, &[s])?;
         scans.extend(paths.iter().map(|p| p.scan.clone()));
-        per_split.insert(s.to_string(), construct_instrs(&paths, cfg.data.max_instr_len, Some(&tok))?);
+        per_split.insert(
+            s.to_string(),
+            construct_instrs(&paths, cfg.data.max_instr_len, Some(&tok))?,
+        );
     }
     let mut aug_items = Vec::new();
     if with_train && !cfg.data.aug.is_empty() {
@@ -235,11 +305,14 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
     let scans: Vec<String> = scans.into_iter().collect();
     let world = Arc::new(World::load_scans(&root.join("connectivity"), &scans)?);
     let fts = Arc::new(MemFeatures::load(&root.join(&cfg.data.features))?);
-    let inpaint: Option<Arc<dyn InpaintStore>> = if cfg.data.use_inpaint && !cfg.data.inpaint_features.is_empty() {
-        Some(Arc::new(MemFeatures::load(&root.join(&cfg.data.inpaint_features))?))
-    } else {
-        None
-    };
+    let inpaint: Option<Arc<dyn InpaintStore>> =
+        if cfg.data.use_inpaint && !cfg.data.inpaint_features.is_empty() {
+            Some(Arc::new(MemFeatures::load(
+                &root.join(&cfg.data.inpaint_features),
+            )?))
+        } else {
+            None
+        };
     let mut xs = cfg.data.eval_blocks.clone();
     xs.extend(&cfg.data.train_blocks);
     xs.sort();
@@ -247,7 +320,11 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
     let blocks = BlockSets::load(&root.join("R2R-UNO"), &xs)?;
 
     let train = if with_train {
-        pools(per_split.remove(&cfg.data.train_split).unwrap_or_default(), &blocks, &cfg.data.train_blocks)
+        pools(
+            per_split.remove(&cfg.data.train_split).unwrap_or_default(),
+            &blocks,
+            &cfg.data.train_blocks,
+        )
     } else {
         Vec::new()
     };
@@ -257,9 +334,15 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
     for s in &cfg.data.eval_splits {
         let items = per_split.get(s).cloned().unwrap_or_default();
         let mut sets = BTreeMap::new();
-        let r2r: Vec<Episode> =
-            items.iter().filter(|it| it.path.len() > 1).map(|it| r2r_episode(it, format!("{}_0_0", it.instr_id))).collect();
-        sets.insert("r2r".to_string(), subset(r2r, cfg.data.max_eval_episodes, cfg.seed));
+        let r2r: Vec<Episode> = items
+            .iter()
+            .filter(|it| it.path.len() > 1)
+            .map(|it| r2r_episode(it, format!("{}_0_0", it.instr_id)))
+            .collect();
+        sets.insert(
+            "r2r".to_string(),
+            subset(r2r, cfg.data.max_eval_episodes, cfg.seed),
+        );
         for &x in &cfg.data.eval_blocks {
             let mut eps = Vec::new();
             for it in &items {
@@ -269,7 +352,10 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
                     }
                 }
             }
-            sets.insert(format!("block{x}"), subset(eps, cfg.data.max_eval_episodes, cfg.seed));
+            sets.insert(
+                format!("block{x}"),
+                subset(eps, cfg.data.max_eval_episodes, cfg.seed),
+            );
         }
         eval.insert(s.clone(), sets);
     }
@@ -281,7 +367,16 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
         scans = scans.len(),
         "data loaded"
     );
-    Ok(Data { root, world, features: fts, inpaint, vocab_size: tok.vocab_size(), train, aug, eval })
+    Ok(Data {
+        root,
+        world,
+        features: fts,
+        inpaint,
+        vocab_size: tok.vocab_size(),
+        train,
+        aug,
+        eval,
+    })
 }
 
 /// A seeded subset of at most `n` episodes (`n = 0`: all), kept in the original order.
@@ -309,14 +404,22 @@ pub struct Cursor {
 pub fn epoch_order(n: usize, seed: u64, epoch: u64) -> Vec<usize> {
     let mut order: Vec<usize> = (0..n).collect();
     for e in 0..=epoch {
-        order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(e)));
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(
+            seed.wrapping_mul(1_000_003).wrapping_add(e),
+        ));
     }
     order
 }
 
 impl Cursor {
     /// Indices of the next batch (advances the cursor).
-    pub fn next_batch(&mut self, n: usize, batch: usize, seed: u64, order: &mut Vec<usize>) -> Vec<usize> {
+    pub fn next_batch(
+        &mut self,
+        n: usize,
+        batch: usize,
+        seed: u64,
+        order: &mut Vec<usize>,
+    ) -> Vec<usize> {
         if order.len() != n {
             *order = epoch_order(n, seed, self.epoch);
         }
@@ -344,7 +447,9 @@ mod tests {
         let (n, b, seed) = (10, 4, 3);
         let mut c = Cursor { epoch: 0, ix: 0 };
         let mut order = Vec::new();
-        let all: Vec<Vec<usize>> = (0..6).map(|_| c.next_batch(n, b, seed, &mut order)).collect();
+        let all: Vec<Vec<usize>> = (0..6)
+            .map(|_| c.next_batch(n, b, seed, &mut order))
+            .collect();
         // the first epoch covers every index once in the first 2.5 batches
         let mut first: Vec<usize> = all[..2].concat();
         first.extend(&all[2][..2]);
@@ -378,7 +483,9 @@ mod tests {
             blocked_edges: vec![["C".into(), "D".into()]],
             new_path: ["A", "B", "C", "E"].map(String::from).to_vec(),
             original_path: it.path.clone(),
-            detailed_path: ["A", "B", "C", "F", "G", "D", "E"].map(String::from).to_vec(),
+            detailed_path: ["A", "B", "C", "F", "G", "D", "E"]
+                .map(String::from)
+                .to_vec(),
         };
         let r = block_episode(&it, 1, 0, &e, Fidelity::Reference);
         assert_eq!(r.instr_id, "7_0_1_0");

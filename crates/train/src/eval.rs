@@ -36,7 +36,15 @@ pub struct SetMetrics {
 
 impl From<Aggregate> for SetMetrics {
     fn from(a: Aggregate) -> Self {
-        Self { tl: a.lengths, ne: a.nav_error, sr: a.sr, spl: a.spl, osr: a.oracle_sr, ndtw: a.ndtw, episodes: a.episodes }
+        Self {
+            tl: a.lengths,
+            ne: a.nav_error,
+            sr: a.sr,
+            spl: a.spl,
+            osr: a.oracle_sr,
+            ndtw: a.ndtw,
+            episodes: a.episodes,
+        }
     }
 }
 
@@ -49,13 +57,31 @@ pub fn run_episodes(
     episodes: &[obvln_env::Episode],
     progress: bool,
 ) -> Result<Vec<(String, EpisodeMetrics)>> {
-    let mut env = NavEnv::new(data.world.clone(), data.features.clone(), data.inpaint.clone(), crate::env_config(cfg, false));
+    let mut env = NavEnv::new(
+        data.world.clone(),
+        data.features.clone(),
+        data.inpaint.clone(),
+        crate::env_config(cfg, false),
+    );
     let agent = crate::agent_config(cfg);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut out = Vec::with_capacity(episodes.len());
-    let pb = if progress { obvln_io::progress_bar(episodes.len() as u64, "eval") } else { indicatif::ProgressBar::hidden() };
+    let pb = if progress {
+        obvln_io::progress_bar(episodes.len() as u64, "eval")
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     for chunk in episodes.chunks(cfg.train.batch_size.max(1)) {
-        let r = rollout(model, &mut env, chunk.to_vec(), Feedback::Argmax, false, &agent, &mut rng, device)?;
+        let r = rollout(
+            model,
+            &mut env,
+            chunk.to_vec(),
+            Feedback::Argmax,
+            false,
+            &agent,
+            &mut rng,
+            device,
+        )?;
         for (i, segs) in r.paths.iter().enumerate() {
             let ep = &chunk[i];
             let d = |a: &String, b: &String| env.distance(i, a, b).unwrap_or(f64::INFINITY);
@@ -112,7 +138,10 @@ pub fn format_table(rows: &[(String, BTreeMap<String, SetMetrics>)]) -> String {
             s.push_str(&format!("{:<22}{:<12}", setting, split));
             for set in sets {
                 match res.get(&format!("{split}/{set}")) {
-                    Some(m) => s.push_str(&format!("| {:>6.2}{:>7.2}{:>7.1}{:>7.1} ", m.tl, m.ne, m.sr, m.spl)),
+                    Some(m) => s.push_str(&format!(
+                        "| {:>6.2}{:>7.2}{:>7.1}{:>7.1} ",
+                        m.tl, m.ne, m.sr, m.spl
+                    )),
                     None => s.push_str(&format!("| {:^27} ", "-")),
                 }
             }

@@ -94,7 +94,10 @@ pub fn env_config(cfg: &Config, training: bool) -> EnvConfig {
     EnvConfig {
         fidelity: cfg.fidelity,
         training,
-        seen_nodes: cfg.agent.seen_nodes.unwrap_or(cfg.agent.graph != GraphMode::Vanilla),
+        seen_nodes: cfg
+            .agent
+            .seen_nodes
+            .unwrap_or(cfg.agent.graph != GraphMode::Vanilla),
         use_inpaint: cfg.data.use_inpaint,
     }
 }
@@ -111,7 +114,11 @@ pub fn optimizer(cfg: &Config) -> ModuleOptimizer {
 }
 
 /// Builds the model: preset init (seeded), optional official checkpoint, stable parameter ids.
-pub fn build_model(cfg: &Config, mcfg: &DuetConfig, device: &Device) -> Result<GlocalTextPathNavCMT> {
+pub fn build_model(
+    cfg: &Config,
+    mcfg: &DuetConfig,
+    device: &Device,
+) -> Result<GlocalTextPathNavCMT> {
     mcfg.validate()?;
     device.seed(cfg.seed);
     let mut model = mcfg.init(device);
@@ -119,7 +126,11 @@ pub fn build_model(cfg: &Config, mcfg: &DuetConfig, device: &Device) -> Result<G
         let report = model
             .load_official(Path::new(&cfg.model.checkpoint))
             .with_context(|| format!("model.checkpoint = {:?}", cfg.model.checkpoint))?;
-        tracing::info!(loaded = report.loaded.len(), missing = report.missing.len(), "initialised from official checkpoint");
+        tracing::info!(
+            loaded = report.loaded.len(),
+            missing = report.missing.len(),
+            "initialised from official checkpoint"
+        );
     }
     Ok(stable_param_ids(model))
 }
@@ -143,9 +154,13 @@ pub fn next_episodes(
     let strategy = if aug { Strategy::None } else { cfg.sampling };
     let iteration = st.step;
     if strategy.is_pathwise() {
-        let expanded = obvln_agent::sampling::expand_pathwise(&items.iter().map(|t| t.pool.len()).collect::<Vec<_>>());
+        let expanded = obvln_agent::sampling::expand_pathwise(
+            &items.iter().map(|t| t.pool.len()).collect::<Vec<_>>(),
+        );
         let mut order = epoch_order(expanded.len(), cfg.seed, st.cursor.epoch);
-        let idx = st.cursor.next_batch(expanded.len(), b, cfg.seed, &mut order);
+        let idx = st
+            .cursor
+            .next_batch(expanded.len(), b, cfg.seed, &mut order);
         let eps = idx
             .into_iter()
             .map(|k| {
@@ -163,7 +178,11 @@ pub fn next_episodes(
         st.resets += 1;
         return (eps, 0.0);
     }
-    let cursor = if aug { &mut st.aug_cursor } else { &mut st.cursor };
+    let cursor = if aug {
+        &mut st.aug_cursor
+    } else {
+        &mut st.cursor
+    };
     let mut order = epoch_order(items.len(), cfg.seed ^ aug as u64, cursor.epoch);
     let idx = cursor.next_batch(items.len(), b, cfg.seed ^ aug as u64, &mut order);
     let alpha = strategy.alpha(st.resets, iteration);
@@ -211,7 +230,9 @@ pub struct Trainer {
 
 /// The NaN guard's error.
 #[derive(Debug, thiserror::Error)]
-#[error("non-finite {what} ({value}) at iteration {iteration}; training stopped, the last good checkpoint is kept")]
+#[error(
+    "non-finite {what} ({value}) at iteration {iteration}; training stopped, the last good checkpoint is kept"
+)]
 pub struct NonFinite {
     pub what: &'static str,
     pub value: f64,
@@ -243,65 +264,131 @@ impl Trainer {
 
         // (a) teacher forcing
         let imitation_only = cfg.train.algorithm == "imitation";
-        let teacher_weight = if imitation_only { 1.0 } else { cfg.train.ml_weight };
+        let teacher_weight = if imitation_only {
+            1.0
+        } else {
+            cfg.train.ml_weight
+        };
         let mut alpha = 0.0;
         if teacher_weight > 0.0 {
-            let items = if use_aug { &self.data.aug } else { &self.data.train };
+            let items = if use_aug {
+                &self.data.aug
+            } else {
+                &self.data.train
+            };
             let (eps, a) = next_episodes(items, cfg, &mut self.state, use_aug, &mut rng);
             alpha = a;
-            let env = if use_aug { &mut self.aug_env } else { &mut self.env };
-            let out = rollout(&self.model, env, eps, Feedback::Teacher, true, &self.agent, &mut rng, &self.device)?;
+            let env = if use_aug {
+                &mut self.aug_env
+            } else {
+                &mut self.env
+            };
+            let out = rollout(
+                &self.model,
+                env,
+                eps,
+                Feedback::Teacher,
+                true,
+                &self.agent,
+                &mut rng,
+                &self.device,
+            )?;
             add(out.ml_loss, teacher_weight);
         }
 
         // (b) student forcing with sampling
         let mut entropy = 0.0;
         if !imitation_only {
-            let items = if use_aug { &self.data.aug } else { &self.data.train };
+            let items = if use_aug {
+                &self.data.aug
+            } else {
+                &self.data.train
+            };
             let (eps, a) = next_episodes(items, cfg, &mut self.state, use_aug, &mut rng);
             alpha = a;
-            let env = if use_aug { &mut self.aug_env } else { &mut self.env };
-            let out = rollout(&self.model, env, eps, Feedback::Sample, true, &self.agent, &mut rng, &self.device)?;
+            let env = if use_aug {
+                &mut self.aug_env
+            } else {
+                &mut self.env
+            };
+            let out = rollout(
+                &self.model,
+                env,
+                eps,
+                Feedback::Sample,
+                true,
+                &self.agent,
+                &mut rng,
+                &self.device,
+            )?;
             entropy = out.entropy;
             add(out.ml_loss, 1.0);
         }
 
         // NaN guard before anything touches the weights
-        let Some(mut loss) = loss else { bail!("iteration {it}: no loss (every label ignored?)") };
+        let Some(mut loss) = loss else {
+            bail!("iteration {it}: no loss (every label ignored?)")
+        };
         if inject_nan {
             loss = loss.mul_scalar(f32::NAN);
         }
         let loss_value: f32 = loss.clone().into_scalar();
         if !loss_value.is_finite() {
-            return Err(NonFinite { what: "loss", value: loss_value as f64, iteration: it }.into());
+            return Err(NonFinite {
+                what: "loss",
+                value: loss_value as f64,
+                iteration: it,
+            }
+            .into());
         }
 
         // backward, clip, step
         let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
         let grad_norm = clip_grad_norm(&self.model, &mut grads, cfg.optim.clip_norm);
         if !grad_norm.is_finite() {
-            return Err(NonFinite { what: "gradient norm", value: grad_norm, iteration: it }.into());
+            return Err(NonFinite {
+                what: "gradient norm",
+                value: grad_norm,
+                iteration: it,
+            }
+            .into());
         }
         // `step` consumes the module; the clone shares the tensors
         self.model = self.optim.step(cfg.optim.lr, self.model.clone(), grads);
         self.state.step += 1;
-        Ok(IterStats { loss: loss_value as f64, alpha, grad_norm, entropy })
+        Ok(IterStats {
+            loss: loss_value as f64,
+            alpha,
+            grad_norm,
+            entropy,
+        })
     }
 }
 
 /// Appends one JSON line to `metrics.jsonl`.
 fn log_metrics(path: &Path, value: &serde_json::Value) -> Result<()> {
-    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).with_context(|| format!("{}", path.display()))?;
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("{}", path.display()))?;
     writeln!(f, "{value}").with_context(|| format!("{}", path.display()))?;
     Ok(())
 }
 
 /// Drops metric lines of iterations after `step` (a resumed run rewrites them identically).
 fn truncate_metrics(path: &Path, step: u64) -> Result<()> {
-    let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
     let keep: Vec<&str> = text
         .lines()
-        .filter(|l| serde_json::from_str::<serde_json::Value>(l).ok().and_then(|v| v["iter"].as_u64()).is_some_and(|i| i <= step))
+        .filter(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .and_then(|v| v["iter"].as_u64())
+                .is_some_and(|i| i <= step)
+        })
         .collect();
     let mut out = keep.join("\n");
     if !out.is_empty() {
@@ -321,10 +408,16 @@ pub struct RunPaths {
 impl RunPaths {
     pub fn new(cfg: &Config) -> Self {
         let dir = cfg.run_dir();
-        Self { metrics: dir.join("metrics.jsonl"), latest: dir.join("checkpoints").join("latest"), dir }
+        Self {
+            metrics: dir.join("metrics.jsonl"),
+            latest: dir.join("checkpoints").join("latest"),
+            dir,
+        }
     }
     pub fn best(&self, key: &str) -> PathBuf {
-        self.dir.join("checkpoints").join(format!("best_{}", key.replace('/', "_")))
+        self.dir
+            .join("checkpoints")
+            .join(format!("best_{}", key.replace('/', "_")))
     }
 }
 
@@ -332,7 +425,10 @@ impl RunPaths {
 pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
     let data = data::load(cfg, true)?;
     if data.train.is_empty() {
-        bail!("data.train_split {:?} has no instructions", cfg.data.train_split);
+        bail!(
+            "data.train_split {:?} has no instructions",
+            cfg.data.train_split
+        );
     }
     let spec = DeviceSpec::parse(&cfg.device).map_err(anyhow::Error::msg)?;
     let device = spec.device().map_err(anyhow::Error::msg)?.autodiff();
@@ -351,14 +447,39 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
         }
         state = checkpoint::load_state(&paths.latest)?;
         if state.seed != cfg.seed {
-            bail!("--resume: checkpoint seed {} differs from config seed {}", state.seed, cfg.seed);
+            bail!(
+                "--resume: checkpoint seed {} differs from config seed {}",
+                state.seed,
+                cfg.seed
+            );
         }
         truncate_metrics(&paths.metrics, state.step)?;
         tracing::info!(step = state.step, "resumed from {}", paths.latest.display());
     }
-    let env = NavEnv::new(data.world.clone(), data.features.clone(), data.inpaint.clone(), env_config(cfg, true));
-    let aug_env = NavEnv::new(data.world.clone(), data.features.clone(), data.inpaint.clone(), env_config(cfg, true));
-    Ok(Trainer { agent: agent_config(cfg), cfg: cfg.clone(), data, device, model, optim, state, env, aug_env, model_config: mcfg })
+    let env = NavEnv::new(
+        data.world.clone(),
+        data.features.clone(),
+        data.inpaint.clone(),
+        env_config(cfg, true),
+    );
+    let aug_env = NavEnv::new(
+        data.world.clone(),
+        data.features.clone(),
+        data.inpaint.clone(),
+        env_config(cfg, true),
+    );
+    Ok(Trainer {
+        agent: agent_config(cfg),
+        cfg: cfg.clone(),
+        data,
+        device,
+        model,
+        optim,
+        state,
+        env,
+        aug_env,
+        model_config: mcfg,
+    })
 }
 
 /// Evaluates, logs, updates `latest` and the best checkpoints (SPL per `split/set` and the average
@@ -369,11 +490,21 @@ fn eval_and_checkpoint(tr: &mut Trainer, paths: &RunPaths, config_toml: &str) ->
     let dev = tr.device.clone().inner();
     let results = evaluate(&valid, &tr.data, &tr.cfg, &dev, false)?;
     let mut keys: Vec<(String, f64)> = results.iter().map(|(k, m)| (k.clone(), m.spl)).collect();
-    let unseen: Vec<f64> = results.iter().filter(|(k, _)| k.starts_with("val_unseen/")).map(|(_, m)| m.spl).collect();
+    let unseen: Vec<f64> = results
+        .iter()
+        .filter(|(k, _)| k.starts_with("val_unseen/"))
+        .map(|(_, m)| m.spl)
+        .collect();
     if !unseen.is_empty() {
-        keys.push(("avg_val_unseen".into(), unseen.iter().sum::<f64>() / unseen.len() as f64));
+        keys.push((
+            "avg_val_unseen".into(),
+            unseen.iter().sum::<f64>() / unseen.len() as f64,
+        ));
     }
-    log_metrics(&paths.metrics, &json!({"iter": tr.state.step, "eval": results, "eval_seconds": t0.elapsed().as_secs_f64()}))?;
+    log_metrics(
+        &paths.metrics,
+        &json!({"iter": tr.state.step, "eval": results, "eval_seconds": t0.elapsed().as_secs_f64()}),
+    )?;
     for (k, m) in &results {
         tracing::info!(iter = tr.state.step, set = %k, sr = m.sr, spl = m.spl, ne = m.ne, tl = m.tl, "eval");
     }
@@ -386,9 +517,23 @@ fn eval_and_checkpoint(tr: &mut Trainer, paths: &RunPaths, config_toml: &str) ->
             improved.push(k);
         }
     }
-    checkpoint::save(&paths.latest, &tr.model, &tr.model_config, Some(&tr.optim), &tr.state, config_toml)?;
+    checkpoint::save(
+        &paths.latest,
+        &tr.model,
+        &tr.model_config,
+        Some(&tr.optim),
+        &tr.state,
+        config_toml,
+    )?;
     for k in improved {
-        checkpoint::save(&paths.best(&k), &tr.model, &tr.model_config, None, &tr.state, config_toml)?;
+        checkpoint::save(
+            &paths.best(&k),
+            &tr.model,
+            &tr.model_config,
+            None,
+            &tr.state,
+            config_toml,
+        )?;
     }
     Ok(())
 }
@@ -405,17 +550,25 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
         eval_and_checkpoint(&mut tr, &paths, &config_toml)?;
     }
     let total = cfg.train.iterations;
-    let end = opts.stop_after.map_or(total, |n| (tr.state.step + n).min(total));
-    let pb = if opts.progress { obvln_io::progress_bar(total, "train") } else { indicatif::ProgressBar::hidden() };
+    let end = opts
+        .stop_after
+        .map_or(total, |n| (tr.state.step + n).min(total));
+    let pb = if opts.progress {
+        obvln_io::progress_bar(total, "train")
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     pb.set_position(tr.state.step);
     let (mut loss_sum, mut n_loss) = (0.0, 0u64);
     let t0 = Instant::now();
     while tr.state.step < end {
         let it = tr.state.step;
-        let s = tr.train_iteration(opts.inject_nan_at == Some(it)).map_err(|e| {
-            pb.abandon();
-            e
-        })?;
+        let s = tr
+            .train_iteration(opts.inject_nan_at == Some(it))
+            .map_err(|e| {
+                pb.abandon();
+                e
+            })?;
         loss_sum += s.loss;
         n_loss += 1;
         pb.set_message(format!("loss {:.3} α {:.2}", s.loss, s.alpha));
@@ -427,14 +580,26 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
                 &json!({"iter": step, "loss": loss_sum / n_loss as f64, "alpha": s.alpha, "grad_norm": s.grad_norm,
                         "entropy": s.entropy, "seconds": t0.elapsed().as_secs_f64()}),
             )?;
-            tracing::debug!(iter = step, loss = loss_sum / n_loss as f64, alpha = s.alpha, "train");
+            tracing::debug!(
+                iter = step,
+                loss = loss_sum / n_loss as f64,
+                alpha = s.alpha,
+                "train"
+            );
             loss_sum = 0.0;
             n_loss = 0;
         }
         if step % cfg.train.eval_interval == 0 || step == total {
             pb.suspend(|| eval_and_checkpoint(&mut tr, &paths, &config_toml))?;
         } else if step == end {
-            checkpoint::save(&paths.latest, &tr.model, &tr.model_config, Some(&tr.optim), &tr.state, &config_toml)?;
+            checkpoint::save(
+                &paths.latest,
+                &tr.model,
+                &tr.model_config,
+                Some(&tr.optim),
+                &tr.state,
+                &config_toml,
+            )?;
         }
     }
     pb.finish_and_clear();

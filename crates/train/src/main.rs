@@ -6,7 +6,10 @@ use anyhow::Result;
 use clap::Parser;
 
 #[derive(Parser)]
-#[command(name = "train", about = "Fine-tune DUET on R2R + R2R-UNO (Basic, +OE, +ObVLN)")]
+#[command(
+    name = "train",
+    about = "Fine-tune DUET on R2R + R2R-UNO (Basic, +OE, +ObVLN)"
+)]
 struct Cli {
     /// TOML configuration (see configs/).
     #[arg(long)]
@@ -57,7 +60,12 @@ fn main() -> Result<()> {
         cfg.seed = s;
     }
     cfg.validate(&cli.config)?;
-    let opts = train::RunOptions { resume: cli.resume, stop_after: cli.stop_after, inject_nan_at: None, progress: !cli.no_progress };
+    let opts = train::RunOptions {
+        resume: cli.resume,
+        stop_after: cli.stop_after,
+        inject_nan_at: None,
+        progress: !cli.no_progress,
+    };
     let state = train::run(&cfg, &opts)?;
     tracing::info!(step = state.step, run = %cfg.run_dir().display(), "done");
     for (k, (spl, step)) in &state.best {

@@ -80,9 +80,23 @@ fn resume_continues_exactly() {
     let full = config(&root, &runs, "full", "");
     train::run(&full, &RunOptions::default()).unwrap();
     let split = config(&root, &runs, "split", "");
-    let st = train::run(&split, &RunOptions { stop_after: Some(3), ..Default::default() }).unwrap();
+    let st = train::run(
+        &split,
+        &RunOptions {
+            stop_after: Some(3),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(st.step, 3);
-    let st = train::run(&split, &RunOptions { resume: true, ..Default::default() }).unwrap();
+    let st = train::run(
+        &split,
+        &RunOptions {
+            resume: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(st.step, 6);
     let a = train_lines(&full.run_dir());
     let b = train_lines(&split.run_dir());
@@ -117,14 +131,30 @@ fn nan_loss_stops_and_keeps_last_good_checkpoint() {
     let root = world(tmp.path());
     let runs = tmp.path().join("runs");
     let cfg = config(&root, &runs, "nan", "");
-    let err = train::run(&cfg, &RunOptions { inject_nan_at: Some(4), ..Default::default() }).unwrap_err();
-    let nf = err.downcast_ref::<train::NonFinite>().unwrap_or_else(|| panic!("{err:#}"));
+    let err = train::run(
+        &cfg,
+        &RunOptions {
+            inject_nan_at: Some(4),
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
+    let nf = err
+        .downcast_ref::<train::NonFinite>()
+        .unwrap_or_else(|| panic!("{err:#}"));
     assert_eq!((nf.what, nf.iteration), ("loss", 4));
     let latest = cfg.run_dir().join("checkpoints").join("latest");
     let st = train::checkpoint::load_state(&latest).unwrap();
     assert_eq!(st.step, 3, "the checkpoint of iteration 3 is kept");
     // and training resumes from it
-    let st = train::run(&cfg, &RunOptions { resume: true, ..Default::default() }).unwrap();
+    let st = train::run(
+        &cfg,
+        &RunOptions {
+            resume: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(st.step, 6);
     // an infinite learning rate poisons the weights: stopped by the guard, not written out
     let cfg = config(&root, &runs, "inf_lr", "");
@@ -138,9 +168,22 @@ fn nan_loss_stops_and_keeps_last_good_checkpoint() {
 #[test]
 fn missing_data_lists_what_is_absent() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = config(&tmp.path().join("nowhere"), &tmp.path().join("runs"), "x", "");
-    let err = train::run(&cfg, &RunOptions::default()).unwrap_err().to_string();
-    for what in ["connectivity", "R2R_train", "tokenizer.json", "views.safetensors", "block_1_edge_list.json"] {
+    let cfg = config(
+        &tmp.path().join("nowhere"),
+        &tmp.path().join("runs"),
+        "x",
+        "",
+    );
+    let err = train::run(&cfg, &RunOptions::default())
+        .unwrap_err()
+        .to_string();
+    for what in [
+        "connectivity",
+        "R2R_train",
+        "tokenizer.json",
+        "views.safetensors",
+        "block_1_edge_list.json",
+    ] {
         assert!(err.contains(what), "{what} not in: {err}");
     }
 }
@@ -175,6 +218,9 @@ fn libtorch_cpu_matches_flex() {
     assert_eq!(a.len(), 3);
     for (x, y) in a.iter().zip(&b) {
         let (lx, ly) = (x["loss"].as_f64().unwrap(), y["loss"].as_f64().unwrap());
-        assert!((lx - ly).abs() <= 1e-3 * lx.abs().max(1.0), "flex {lx} vs tch {ly}");
+        assert!(
+            (lx - ly).abs() <= 1e-3 * lx.abs().max(1.0),
+            "flex {lx} vs tch {ly}"
+        );
     }
 }
