@@ -146,3 +146,24 @@ fn memory_store() {
     assert!(m.inpainted("S", "5", "b", "a").unwrap().is_none());
     assert_eq!(m.keys(), ["S_5_a_b", "S_a"]);
 }
+
+#[test]
+fn written_files_are_byte_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str| {
+        let p = dir.path().join(name);
+        write_features(
+            &p,
+            4,
+            FeatureKind::Views,
+            [("S_a", pano(1.0, 4)), ("S_b", pano(2.0, 4))],
+        )
+        .unwrap();
+        fs::read(p).unwrap()
+    };
+    // Several writes: a HashMap-ordered header would differ between some of them.
+    let first = write("0.safetensors");
+    for i in 1..8 {
+        assert_eq!(first, write(&format!("{i}.safetensors")), "write {i} differs");
+    }
+}
