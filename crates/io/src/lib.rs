@@ -32,7 +32,10 @@ pub enum IoError {
 
 impl IoError {
     pub fn io(path: impl Into<PathBuf>, source: io::Error) -> Self {
-        IoError::Io { path: path.into(), source }
+        IoError::Io {
+            path: path.into(),
+            source,
+        }
     }
 }
 
@@ -46,9 +49,12 @@ where
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         fs::create_dir_all(parent).map_err(|e| IoError::io(parent, e))?;
     }
-    let file_name = path
-        .file_name()
-        .ok_or_else(|| IoError::io(path, io::Error::new(io::ErrorKind::InvalidInput, "no file name")))?;
+    let file_name = path.file_name().ok_or_else(|| {
+        IoError::io(
+            path,
+            io::Error::new(io::ErrorKind::InvalidInput, "no file name"),
+        )
+    })?;
     let mut tmp_name = file_name.to_os_string();
     tmp_name.push(format!(".{}.tmp", std::process::id()));
     let tmp = path.with_file_name(tmp_name);
@@ -100,12 +106,17 @@ pub fn atomic_write_json<T: serde::Serialize>(
 /// Reads and parses a JSON file, naming the file in every error.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, IoError> {
     let bytes = fs::read(path).map_err(|e| IoError::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|source| IoError::Json { path: path.to_path_buf(), source })
+    serde_json::from_slice(&bytes).map_err(|source| IoError::Json {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// The data root: `$VLN_DATA_DIR` if set, else `None`.
 pub fn data_dir() -> Option<PathBuf> {
-    std::env::var_os(DATA_DIR_ENV).filter(|v| !v.is_empty()).map(PathBuf::from)
+    std::env::var_os(DATA_DIR_ENV)
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
 }
 
 /// The data root if it holds `connectivity/` and `R2R/`; tests that need real data call this and
@@ -131,9 +142,11 @@ pub fn real_data_or_skip(test: &str) -> Option<PathBuf> {
 pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);
     pb.set_style(
-        ProgressStyle::with_template("{msg:>12} [{elapsed_precise}] {wide_bar} {pos}/{len} ({eta})")
-            .expect("static template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{msg:>12} [{elapsed_precise}] {wide_bar} {pos}/{len} ({eta})",
+        )
+        .expect("static template")
+        .progress_chars("=> "),
     );
     pb.set_message(what.to_string());
     pb
@@ -148,7 +161,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("out.json");
         atomic_write_json(&p, &vec![1, 2, 3], Some(4)).unwrap();
-        assert_eq!(fs::read_to_string(&p).unwrap(), "[\n    1,\n    2,\n    3\n]");
+        assert_eq!(
+            fs::read_to_string(&p).unwrap(),
+            "[\n    1,\n    2,\n    3\n]"
+        );
         assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 

@@ -268,7 +268,10 @@ where
     let metadata = Metadata::new(Some(meta), infos).map_err(|e| invalid(e.to_string()))?;
     // `Metadata` keeps `__metadata__` in a HashMap: re-sort it so the file is byte-deterministic.
     let mut value = serde_json::to_value(&metadata).map_err(|e| invalid(e.to_string()))?;
-    if let Some(meta) = value.get_mut("__metadata__").and_then(|m| m.as_object_mut()) {
+    if let Some(meta) = value
+        .get_mut("__metadata__")
+        .and_then(|m| m.as_object_mut())
+    {
         let sorted: std::collections::BTreeMap<String, serde_json::Value> =
             std::mem::take(meta).into_iter().collect();
         meta.extend(sorted);

@@ -164,6 +164,10 @@ fn written_files_are_byte_deterministic() {
     // Several writes: a HashMap-ordered header would differ between some of them.
     let first = write("0.safetensors");
     for i in 1..8 {
-        assert_eq!(first, write(&format!("{i}.safetensors")), "write {i} differs");
+        assert_eq!(
+            first,
+            write(&format!("{i}.safetensors")),
+            "write {i} differs"
+        );
     }
 }
