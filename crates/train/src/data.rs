@@ -5,12 +5,12 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use obvln_agent::teacher::loop_erase;
 use obvln_data::annotations::{
     BlockEntry, BlockSets, InstructionItem, construct_instrs, load_paths, load_splits, split_file,
 };
-use obvln_data::features::{FeatureError, FeatureStore, InpaintStore, NUM_VIEWS, ViewFeatures};
+use obvln_data::features::{FeatureStore, InpaintStore, SafetensorsFeatureStore};
 use obvln_data::tokenizer::BertTokenizer;
 use obvln_env::{Episode, Fidelity, World};
 use rand::SeedableRng;
@@ -18,104 +18,6 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::Config;
-
-/// A safetensors file of `[36, dim]` panoramas, held in memory (keys as the official HDF5 files).
-pub struct MemFeatures {
-    file: String,
-    dim: usize,
-    map: HashMap<String, ViewFeatures>,
-}
-
-impl MemFeatures {
-    pub fn load(path: &Path) -> Result<Self> {
-        let bytes =
-            std::fs::read(path).with_context(|| format!("reading features {}", path.display()))?;
-        let st = safetensors::SafeTensors::deserialize(&bytes)
-            .with_context(|| format!("{}: not safetensors", path.display()))?;
-        let mut map = HashMap::new();
-        let mut dim = 0;
-        for (k, v) in st.tensors() {
-            let shape = v.shape();
-            if shape.len() != 2 || shape[0] != NUM_VIEWS {
-                bail!(
-                    "{}: key {k:?} has shape {shape:?}, expected [36, dim]",
-                    path.display()
-                );
-            }
-            if dim != 0 && shape[1] != dim {
-                bail!(
-                    "{}: key {k:?} has dim {}, others {dim}",
-                    path.display(),
-                    shape[1]
-                );
-            }
-            dim = shape[1];
-            let data: Vec<f32> = match v.dtype() {
-                safetensors::Dtype::F32 => v
-                    .data()
-                    .chunks_exact(4)
-                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect(),
-                safetensors::Dtype::F64 => v
-                    .data()
-                    .chunks_exact(8)
-                    .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")) as f32)
-                    .collect(),
-                d => bail!(
-                    "{}: key {k:?} has dtype {d:?}, expected F32 or F64",
-                    path.display()
-                ),
-            };
-            map.insert(k.to_string(), Arc::from(data));
-        }
-        Ok(Self {
-            file: path.display().to_string(),
-            dim,
-            map,
-        })
-    }
-
-    pub fn len(&self) -> usize {
-        self.map.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.map.is_empty()
-    }
-}
-
-impl FeatureStore for MemFeatures {
-    fn dim(&self) -> usize {
-        self.dim
-    }
-    fn views(&self, scan: &str, viewpoint: &str) -> Result<ViewFeatures, FeatureError> {
-        let key = obvln_data::features::view_key(scan, viewpoint);
-        self.map.get(&key).cloned().ok_or(FeatureError::MissingKey {
-            file: self.file.clone(),
-            key,
-        })
-    }
-}
-
-impl InpaintStore for MemFeatures {
-    fn dim(&self) -> usize {
-        self.dim
-    }
-    fn inpainted(
-        &self,
-        scan: &str,
-        path_id: &str,
-        here: &str,
-        other: &str,
-    ) -> Result<Option<ViewFeatures>, FeatureError> {
-        Ok(self
-            .map
-            .get(&obvln_data::features::inpaint_key(
-                scan, path_id, here, other,
-            ))
-            .cloned())
-    }
-}
 
 /// One training instruction with its pool of obstructed variants (all loaded block sets).
 #[derive(Debug, Clone)]
@@ -304,10 +206,12 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
     }
     let scans: Vec<String> = scans.into_iter().collect();
     let world = Arc::new(World::load_scans(&root.join("connectivity"), &scans)?);
-    let fts = Arc::new(MemFeatures::load(&root.join(&cfg.data.features))?);
+    let fts = Arc::new(SafetensorsFeatureStore::open(
+        &root.join(&cfg.data.features),
+    )?);
     let inpaint: Option<Arc<dyn InpaintStore>> =
         if cfg.data.use_inpaint && !cfg.data.inpaint_features.is_empty() {
-            Some(Arc::new(MemFeatures::load(
+            Some(Arc::new(SafetensorsFeatureStore::open(
                 &root.join(&cfg.data.inpaint_features),
             )?))
         } else {
@@ -400,15 +304,30 @@ pub struct Cursor {
     pub ix: usize,
 }
 
-/// The order of epoch `epoch`: shuffles applied one after another from the identity.
+/// The order of epoch `epoch`: the identity shuffled by an RNG seeded from `(seed, epoch)`.
 pub fn epoch_order(n: usize, seed: u64, epoch: u64) -> Vec<usize> {
     let mut order: Vec<usize> = (0..n).collect();
-    for e in 0..=epoch {
-        order.shuffle(&mut ChaCha8Rng::seed_from_u64(
-            seed.wrapping_mul(1_000_003).wrapping_add(e),
-        ));
-    }
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(
+        seed.wrapping_mul(1_000_003).wrapping_add(epoch),
+    ));
     order
+}
+
+/// Cached epoch orders (recomputed only when the epoch or the list length changes).
+#[derive(Debug, Clone, Default)]
+pub struct OrderCache {
+    key: Option<(usize, u64, u64)>,
+    pub order: Vec<usize>,
+}
+
+impl OrderCache {
+    pub fn get(&mut self, n: usize, seed: u64, epoch: u64) -> &mut Vec<usize> {
+        if self.key != Some((n, seed, epoch)) {
+            self.order = epoch_order(n, seed, epoch);
+            self.key = Some((n, seed, epoch));
+        }
+        &mut self.order
+    }
 }
 
 impl Cursor {

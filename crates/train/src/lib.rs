@@ -23,7 +23,7 @@ use serde_json::json;
 
 pub use checkpoint::TrainState;
 pub use config::{Config, DeviceSpec};
-use data::{Data, TrainItem, block_episode, epoch_order, r2r_episode};
+use data::{Data, OrderCache, TrainItem, block_episode, r2r_episode};
 pub use eval::{SetMetrics, evaluate};
 
 /// Options that are not part of the experiment (CLI / tests).
@@ -149,6 +149,7 @@ pub fn next_episodes(
     st: &mut TrainState,
     aug: bool,
     rng: &mut ChaCha8Rng,
+    cache: &mut data::OrderCache,
 ) -> (Vec<Episode>, f64) {
     let b = cfg.train.batch_size;
     let strategy = if aug { Strategy::None } else { cfg.sampling };
@@ -157,10 +158,8 @@ pub fn next_episodes(
         let expanded = obvln_agent::sampling::expand_pathwise(
             &items.iter().map(|t| t.pool.len()).collect::<Vec<_>>(),
         );
-        let mut order = epoch_order(expanded.len(), cfg.seed, st.cursor.epoch);
-        let idx = st
-            .cursor
-            .next_batch(expanded.len(), b, cfg.seed, &mut order);
+        let order = cache.get(expanded.len(), cfg.seed, st.cursor.epoch);
+        let idx = st.cursor.next_batch(expanded.len(), b, cfg.seed, order);
         let eps = idx
             .into_iter()
             .map(|k| {
@@ -183,8 +182,8 @@ pub fn next_episodes(
     } else {
         &mut st.cursor
     };
-    let mut order = epoch_order(items.len(), cfg.seed ^ aug as u64, cursor.epoch);
-    let idx = cursor.next_batch(items.len(), b, cfg.seed ^ aug as u64, &mut order);
+    let order = cache.get(items.len(), cfg.seed ^ aug as u64, cursor.epoch);
+    let idx = cursor.next_batch(items.len(), b, cfg.seed ^ aug as u64, order);
     let alpha = strategy.alpha(st.resets, iteration);
     let eps = idx
         .into_iter()
@@ -226,6 +225,8 @@ pub struct Trainer {
     pub aug_env: NavEnv,
     pub agent: AgentConfig,
     pub model_config: DuetConfig,
+    /// Epoch orders of the R2R (0) and augmentation (1) lists.
+    pub orders: [OrderCache; 2],
 }
 
 /// The NaN guard's error.
@@ -276,7 +277,14 @@ impl Trainer {
             } else {
                 &self.data.train
             };
-            let (eps, a) = next_episodes(items, cfg, &mut self.state, use_aug, &mut rng);
+            let (eps, a) = next_episodes(
+                items,
+                cfg,
+                &mut self.state,
+                use_aug,
+                &mut rng,
+                &mut self.orders[use_aug as usize],
+            );
             alpha = a;
             let env = if use_aug {
                 &mut self.aug_env
@@ -304,7 +312,14 @@ impl Trainer {
             } else {
                 &self.data.train
             };
-            let (eps, a) = next_episodes(items, cfg, &mut self.state, use_aug, &mut rng);
+            let (eps, a) = next_episodes(
+                items,
+                cfg,
+                &mut self.state,
+                use_aug,
+                &mut rng,
+                &mut self.orders[use_aug as usize],
+            );
             alpha = a;
             let env = if use_aug {
                 &mut self.aug_env
@@ -479,6 +494,7 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
         env,
         aug_env,
         model_config: mcfg,
+        orders: Default::default(),
     })
 }
 
