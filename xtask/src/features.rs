@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+#[cfg(feature = "hdf5")]
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use obvln_data::features::{FeatureKind, InpaintStore, SafetensorsFeatureStore};
