@@ -33,7 +33,8 @@ impl BertSelfAttention {
 
     fn heads(&self, x: Tensor<3>) -> Tensor<4> {
         let [b, l, d] = x.dims();
-        x.reshape([b, l, self.num_heads, d / self.num_heads]).swap_dims(1, 2)
+        x.reshape([b, l, self.num_heads, d / self.num_heads])
+            .swap_dims(1, 2)
     }
 
     /// Queries from `x`, keys/values from `ctx`; `mask` is additive, broadcast to `[B, H, Lq, Lk]`.
@@ -109,7 +110,12 @@ pub struct BertIntermediate {
 impl BertIntermediate {
     pub fn new(c: &DuetConfig, device: &Device) -> Self {
         Self {
-            dense: init::linear(c.hidden_size, c.intermediate_size, c.initializer_range, device),
+            dense: init::linear(
+                c.hidden_size,
+                c.intermediate_size,
+                c.initializer_range,
+                device,
+            ),
         }
     }
 
@@ -150,7 +156,9 @@ pub struct LanguageEncoder {
 impl LanguageEncoder {
     pub fn new(c: &DuetConfig, device: &Device) -> Self {
         Self {
-            layer: (0..c.num_l_layers).map(|_| BertLayer::new(c, device)).collect(),
+            layer: (0..c.num_l_layers)
+                .map(|_| BertLayer::new(c, device))
+                .collect(),
         }
     }
 

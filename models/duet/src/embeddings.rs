@@ -23,8 +23,20 @@ impl BertEmbeddings {
         let std = c.initializer_range;
         Self {
             word_embeddings: init::embedding(c.vocab_size, c.hidden_size, std, Some(0), device),
-            position_embeddings: init::embedding(c.max_position_embeddings, c.hidden_size, std, None, device),
-            token_type_embeddings: init::embedding(c.type_vocab_size, c.hidden_size, std, None, device),
+            position_embeddings: init::embedding(
+                c.max_position_embeddings,
+                c.hidden_size,
+                std,
+                None,
+                device,
+            ),
+            token_type_embeddings: init::embedding(
+                c.type_vocab_size,
+                c.hidden_size,
+                std,
+                None,
+                device,
+            ),
             LayerNorm: init::layer_norm(c.hidden_size, c.layer_norm_eps, device),
             dropout: init::dropout(c.hidden_dropout_prob),
         }
@@ -35,9 +47,13 @@ impl BertEmbeddings {
         let [b, l] = input_ids.dims();
         let device = input_ids.device();
         let words = self.word_embeddings.forward(input_ids);
-        let pos_ids = Tensor::<1, Int>::arange(0..l as i64, &device).unsqueeze_dim::<2>(0).repeat_dim(0, b);
+        let pos_ids = Tensor::<1, Int>::arange(0..l as i64, &device)
+            .unsqueeze_dim::<2>(0)
+            .repeat_dim(0, b);
         let pos = self.position_embeddings.forward(pos_ids);
-        let types = self.token_type_embeddings.forward(Tensor::<2, Int>::zeros([b, l], &device));
+        let types = self
+            .token_type_embeddings
+            .forward(Tensor::<2, Int>::zeros([b, l], &device));
         let e = self.LayerNorm.forward(words + pos + types);
         self.dropout.forward(e)
     }

@@ -22,9 +22,17 @@ impl GlobalMapEncoder {
     pub fn new(c: &DuetConfig, device: &Device) -> Self {
         Self {
             gmap_pos_embeddings: PosEmbeddings::new(c.angle_feat_size + 3, c, device),
-            gmap_step_embeddings: init::embedding(c.max_action_steps, c.hidden_size, c.initializer_range, None, device),
+            gmap_step_embeddings: init::embedding(
+                c.max_action_steps,
+                c.hidden_size,
+                c.initializer_range,
+                None,
+                device,
+            ),
             encoder: CrossmodalEncoder::new(c, device),
-            sprel_linear: c.graph_sprels.then(|| init::linear(1, 1, c.initializer_range, device)),
+            sprel_linear: c
+                .graph_sprels
+                .then(|| init::linear(1, 1, c.initializer_range, device)),
         }
     }
 

@@ -46,8 +46,12 @@ impl ImageEmbeddings {
         type_row: Tensor<3>,
         pano_masks: Tensor<2, Bool>,
     ) -> Tensor<3> {
-        let img = self.img_layer_norm.forward(self.img_linear.forward(view_img_fts));
-        let loc = self.loc_layer_norm.forward(self.loc_linear.forward(loc_fts));
+        let img = self
+            .img_layer_norm
+            .forward(self.img_linear.forward(view_img_fts));
+        let loc = self
+            .loc_layer_norm
+            .forward(self.loc_linear.forward(loc_fts));
         let nav = self.nav_type_embedding.forward(nav_types);
         let x = self.layer_norm.forward(img + loc + nav + type_row);
         let x = self.dropout.forward(x);

@@ -19,7 +19,13 @@ pub fn layer_norm(d: usize, eps: f64, device: &Device) -> LayerNorm {
 }
 
 /// `nn.Embedding(n, d[, padding_idx])`: weight ~ N(0, std²), padding row 0.
-pub fn embedding(n: usize, d: usize, std: f64, padding_idx: Option<usize>, device: &Device) -> Embedding {
+pub fn embedding(
+    n: usize,
+    d: usize,
+    std: f64,
+    padding_idx: Option<usize>,
+    device: &Device,
+) -> Embedding {
     let mut weight = Tensor::<2>::random([n, d], Distribution::Normal(0.0, std), device);
     if let Some(p) = padding_idx.filter(|&p| p < n) {
         weight = weight.slice_assign([p..p + 1, 0..d], Tensor::zeros([1, d], device));
@@ -43,7 +49,10 @@ pub fn xavier_uniform(rows: usize, cols: usize, device: &Device) -> Tensor<2> {
 /// `[B, 1, 1, L]` additive mask `(1 − m) · −10000` (`extend_neg_masks` in models/ops.py).
 pub fn extend_neg_masks(masks: Tensor<2, burn::tensor::Bool>) -> Tensor<4> {
     let m = masks.float();
-    m.neg().add_scalar(1.0).mul_scalar(-10000.0).unsqueeze_dims(&[1, 2])
+    m.neg()
+        .add_scalar(1.0)
+        .mul_scalar(-10000.0)
+        .unsqueeze_dims(&[1, 2])
 }
 
 /// `[B, L]` validity mask `index < len` (`gen_seq_masks`).
@@ -52,5 +61,8 @@ pub fn seq_masks(lens: &[usize], max_len: usize, device: &Device) -> Tensor<2, b
         .iter()
         .flat_map(|&n| (0..max_len).map(move |j| j < n))
         .collect();
-    Tensor::from_data(burn::tensor::TensorData::new(data, [lens.len(), max_len]), device)
+    Tensor::from_data(
+        burn::tensor::TensorData::new(data, [lens.len(), max_len]),
+        device,
+    )
 }

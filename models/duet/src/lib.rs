@@ -22,8 +22,8 @@ use std::path::{Path, PathBuf};
 
 pub use config::DuetConfig;
 pub use model::{
-    FusePlan, GlocalTextPathNavCMT, LanguageInput, NavigationInput, NavigationOutput, PanoramaInput,
-    PanoramaOutput,
+    FusePlan, GlocalTextPathNavCMT, LanguageInput, NavigationInput, NavigationOutput,
+    PanoramaInput, PanoramaOutput,
 };
 pub use weights::LoadReport;
 
@@ -43,7 +43,11 @@ pub enum DuetError {
     #[error("weights: {0}")]
     Weights(String),
     #[error("{file}: tensor `{key}`: {problem}")]
-    Tensor { file: PathBuf, key: String, problem: String },
+    Tensor {
+        file: PathBuf,
+        key: String,
+        problem: String,
+    },
 }
 
 impl DuetError {
@@ -72,7 +76,10 @@ pub fn device_by_name(name: &str) -> Result<burn::tensor::Device, DuetError> {
         "tch-cpu" => Ok(burn::tensor::Device::libtorch()),
         #[cfg(feature = "tch")]
         n if n.starts_with("tch-cuda") => {
-            let idx = n.strip_prefix("tch-cuda").and_then(|s| s.strip_prefix(':')).unwrap_or("0");
+            let idx = n
+                .strip_prefix("tch-cuda")
+                .and_then(|s| s.strip_prefix(':'))
+                .unwrap_or("0");
             let idx: usize = idx
                 .parse()
                 .map_err(|_| DuetError::Config(format!("bad CUDA index in device `{n}`")))?;
@@ -80,7 +87,11 @@ pub fn device_by_name(name: &str) -> Result<burn::tensor::Device, DuetError> {
         }
         other => Err(DuetError::Config(format!(
             "unknown device `{other}` (flex{})",
-            if cfg!(feature = "tch") { ", tch-cpu, tch-cuda[:N]" } else { "; build with --features tch for libtorch" }
+            if cfg!(feature = "tch") {
+                ", tch-cpu, tch-cuda[:N]"
+            } else {
+                "; build with --features tch for libtorch"
+            }
         ))),
     }
 }

@@ -4,7 +4,9 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
 use crate::DuetConfig;
-use crate::bert_layer::{BertAttention, BertIntermediate, BertOutput, BertSelfAttention, BertSelfOutput};
+use crate::bert_layer::{
+    BertAttention, BertIntermediate, BertOutput, BertSelfAttention, BertSelfOutput,
+};
 
 /// Cross-attention (queries visual, keys/values text) + output block.
 #[derive(Module, Debug)]
@@ -47,10 +49,17 @@ impl GraphLXRTXLayer {
     }
 
     /// `visn_mask` already includes the graph sprels where used.
-    pub fn forward(&self, lang: Tensor<3>, lang_mask: Tensor<4>, visn: Tensor<3>, visn_mask: Tensor<4>) -> Tensor<3> {
+    pub fn forward(
+        &self,
+        lang: Tensor<3>,
+        lang_mask: Tensor<4>,
+        visn: Tensor<3>,
+        visn_mask: Tensor<4>,
+    ) -> Tensor<3> {
         let v1 = self.visual_attention.forward(visn, lang, lang_mask);
         let v2 = self.visn_self_att.forward(v1, Some(visn_mask));
-        self.visn_output.forward(self.visn_inter.forward(v2.clone()), v2)
+        self.visn_output
+            .forward(self.visn_inter.forward(v2.clone()), v2)
     }
 }
 
@@ -63,7 +72,9 @@ pub struct CrossmodalEncoder {
 impl CrossmodalEncoder {
     pub fn new(c: &DuetConfig, device: &Device) -> Self {
         Self {
-            x_layers: (0..c.num_x_layers).map(|_| GraphLXRTXLayer::new(c, device)).collect(),
+            x_layers: (0..c.num_x_layers)
+                .map(|_| GraphLXRTXLayer::new(c, device))
+                .collect(),
         }
     }
 
@@ -81,7 +92,12 @@ impl CrossmodalEncoder {
             None => ext_img_masks,
         };
         for l in &self.x_layers {
-            img_embeds = l.forward(txt_embeds.clone(), ext_txt_masks.clone(), img_embeds, visn_mask.clone());
+            img_embeds = l.forward(
+                txt_embeds.clone(),
+                ext_txt_masks.clone(),
+                img_embeds,
+                visn_mask.clone(),
+            );
         }
         img_embeds
     }

@@ -118,7 +118,9 @@ impl DuetConfig {
             global_encoder: GlobalMapEncoder::new(self, device),
             global_sap_head: ClsPrediction::new(d, self, device),
             local_sap_head: ClsPrediction::new(d, self, device),
-            sap_fuse_linear: self.glocal_fuse.then(|| ClsPrediction::new(2 * d, self, device)),
+            sap_fuse_linear: self
+                .glocal_fuse
+                .then(|| ClsPrediction::new(2 * d, self, device)),
             feat_dropout: init::dropout(self.feat_dropout),
         }
     }
@@ -128,7 +130,8 @@ impl GlocalTextPathNavCMT {
     /// Mode `language` (`forward_text`): `[B, Lt, D]`.
     pub fn language(&self, input: LanguageInput) -> Tensor<3> {
         let e = self.embeddings.forward(input.txt_ids);
-        self.lang_encoder.forward(e, init::extend_neg_masks(input.txt_masks))
+        self.lang_encoder
+            .forward(e, init::extend_neg_masks(input.txt_masks))
     }
 
     /// Mode `panorama` (`VLNBert` feature dropout + `forward_panorama_per_step`).
@@ -150,7 +153,10 @@ impl GlocalTextPathNavCMT {
             self.embeddings.token_type_row(1),
             pano_masks.clone(),
         );
-        Ok(PanoramaOutput { pano_embeds, pano_masks })
+        Ok(PanoramaOutput {
+            pano_embeds,
+            pano_masks,
+        })
     }
 
     /// Mode `navigation` (`forward_navigation_per_step`).
@@ -301,7 +307,14 @@ impl FusePlan {
         for (i, row) in bw_rows.iter().enumerate() {
             bw_idx[i * k..i * k + row.len()].copy_from_slice(row);
         }
-        Self { batch, lg, lv, bw_idx, k, add_idx }
+        Self {
+            batch,
+            lg,
+            lv,
+            bw_idx,
+            k,
+            add_idx,
+        }
     }
 
     /// `fused = global + gather([local | 0 | bw], add_idx)`.
@@ -309,10 +322,14 @@ impl FusePlan {
         let b = self.batch;
         let zeros = Tensor::<2>::zeros([b, 1], device);
         let local0 = Tensor::cat(vec![local, zeros], 1);
-        let bw_idx = Tensor::<2, Int>::from_data(TensorData::new(self.bw_idx.clone(), [b, self.k]), device);
+        let bw_idx =
+            Tensor::<2, Int>::from_data(TensorData::new(self.bw_idx.clone(), [b, self.k]), device);
         let bw = local0.clone().gather(1, bw_idx).sum_dim(1);
         let ext = Tensor::cat(vec![local0, bw], 1);
-        let add_idx = Tensor::<2, Int>::from_data(TensorData::new(self.add_idx.clone(), [b, self.lg]), device);
+        let add_idx = Tensor::<2, Int>::from_data(
+            TensorData::new(self.add_idx.clone(), [b, self.lg]),
+            device,
+        );
         global + ext.gather(1, add_idx)
     }
 }

@@ -43,8 +43,13 @@ impl MultiheadAttention {
         let hd = d / h;
         let w = self.in_proj_weight.val();
         let bias = self.in_proj_bias.val();
-        let proj = x.matmul(w.transpose().unsqueeze_dim::<3>(0)) + bias.unsqueeze_dims::<3>(&[0, 1]);
-        let split = |i: usize| proj.clone().narrow(2, i * d, d).reshape([b, l, h, hd]).swap_dims(1, 2);
+        let proj = burn::tensor::module::linear(x, w.transpose(), Some(bias));
+        let split = |i: usize| {
+            proj.clone()
+                .narrow(2, i * d, d)
+                .reshape([b, l, h, hd])
+                .swap_dims(1, 2)
+        };
         let q = split(0).mul_scalar(1.0 / (hd as f64).sqrt());
         let k = split(1);
         let v = split(2);
@@ -89,7 +94,9 @@ impl TransformerEncoderLayer {
 
     /// `forward_pre`.
     pub fn forward(&self, x: Tensor<3>, key_padding_mask: Option<Tensor<2, Bool>>) -> Tensor<3> {
-        let a = self.self_attn.forward(self.norm1.forward(x.clone()), key_padding_mask);
+        let a = self
+            .self_attn
+            .forward(self.norm1.forward(x.clone()), key_padding_mask);
         let x = x + self.dropout1.forward(a);
         let f = self.linear1.forward(self.norm2.forward(x.clone()));
         let f = self.linear2.forward(self.dropout.forward(gelu(f)));
@@ -107,12 +114,18 @@ pub struct TransformerEncoder {
 impl TransformerEncoder {
     pub fn new(c: &DuetConfig, device: &Device) -> Self {
         Self {
-            layers: (0..c.num_pano_layers).map(|_| TransformerEncoderLayer::new(c, device)).collect(),
+            layers: (0..c.num_pano_layers)
+                .map(|_| TransformerEncoderLayer::new(c, device))
+                .collect(),
             norm: init::layer_norm(c.hidden_size, 1e-12, device),
         }
     }
 
-    pub fn forward(&self, mut x: Tensor<3>, key_padding_mask: Option<Tensor<2, Bool>>) -> Tensor<3> {
+    pub fn forward(
+        &self,
+        mut x: Tensor<3>,
+        key_padding_mask: Option<Tensor<2, Bool>>,
+    ) -> Tensor<3> {
         for l in &self.layers {
             x = l.forward(x, key_padding_mask.clone());
         }

@@ -57,7 +57,10 @@ pub fn read_safetensors(path: &Path) -> Result<BTreeMap<String, HostTensor>, Due
         let t = match view.dtype() {
             Dtype::F32 => HostTensor::Float {
                 shape,
-                data: raw.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
+                data: raw
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
             },
             Dtype::F64 => HostTensor::Float {
                 shape,
@@ -68,7 +71,10 @@ pub fn read_safetensors(path: &Path) -> Result<BTreeMap<String, HostTensor>, Due
             },
             Dtype::I64 => HostTensor::Int {
                 shape,
-                data: raw.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect(),
+                data: raw
+                    .chunks_exact(8)
+                    .map(|c| i64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+                    .collect(),
             },
             Dtype::I32 => HostTensor::Int {
                 shape,
@@ -89,10 +95,18 @@ pub fn read_safetensors(path: &Path) -> Result<BTreeMap<String, HostTensor>, Due
 }
 
 /// Serialises f32 tensors (name → (shape, values)) as safetensors.
-pub fn safetensors_bytes(tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>) -> Result<Vec<u8>, DuetError> {
+pub fn safetensors_bytes(
+    tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+) -> Result<Vec<u8>, DuetError> {
     let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
         .iter()
-        .map(|(k, (s, v))| (k.clone(), s.clone(), v.iter().flat_map(|x| x.to_le_bytes()).collect()))
+        .map(|(k, (s, v))| {
+            (
+                k.clone(),
+                s.clone(),
+                v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            )
+        })
         .collect();
     let views = bytes
         .iter()
@@ -111,8 +125,12 @@ pub const PRODUCER: &str = "obvln-duet";
 
 /// True if `path` is a safetensors file written by this crate (not a reference from PyTorch).
 pub fn is_our_output(path: &Path) -> bool {
-    let Ok(bytes) = std::fs::read(path) else { return false };
-    let Ok((_, meta)) = SafeTensors::read_metadata(&bytes) else { return false };
+    let Ok(bytes) = std::fs::read(path) else {
+        return false;
+    };
+    let Ok((_, meta)) = SafeTensors::read_metadata(&bytes) else {
+        return false;
+    };
     meta.metadata()
         .as_ref()
         .and_then(|m| m.get("producer"))
@@ -135,7 +153,11 @@ impl Inputs<'_> {
             return Err(DuetError::Tensor {
                 file: self.file.to_path_buf(),
                 key: key.into(),
-                problem: format!("rank {} (shape {:?}), expected {rank}", t.shape().len(), t.shape()),
+                problem: format!(
+                    "rank {} (shape {:?}), expected {rank}",
+                    t.shape().len(),
+                    t.shape()
+                ),
             });
         }
         Ok(t)
@@ -154,7 +176,10 @@ impl Inputs<'_> {
 
     fn float<const D: usize>(&self, key: &str, device: &Device) -> Result<Tensor<D>, DuetError> {
         match self.get(key, D)? {
-            HostTensor::Float { shape, data } => Ok(Tensor::from_data(TensorData::new(data.clone(), shape.clone()), device)),
+            HostTensor::Float { shape, data } => Ok(Tensor::from_data(
+                TensorData::new(data.clone(), shape.clone()),
+                device,
+            )),
             HostTensor::Int { .. } => Err(DuetError::Tensor {
                 file: self.file.to_path_buf(),
                 key: key.into(),
@@ -224,7 +249,10 @@ pub fn run_chain(
         view_lens,
     })?;
     let [b, _, d] = pano.pano_embeds.dims();
-    let vp_img_embeds = Tensor::cat(vec![Tensor::zeros([b, 1, d], device), pano.pano_embeds.clone()], 1);
+    let vp_img_embeds = Tensor::cat(
+        vec![Tensor::zeros([b, 1, d], device), pano.pano_embeds.clone()],
+        1,
+    );
     let nav = model.navigation(NavigationInput {
         txt_embeds: txt_embeds.clone(),
         txt_masks,
@@ -275,25 +303,41 @@ pub fn compare(name: &str, ours: &(Vec<usize>, Vec<f32>), reference: &HostTensor
     let (rs, rd) = match reference {
         HostTensor::Float { shape, data } => (shape, data),
         HostTensor::Int { .. } => {
-            return OutputError { name: name.into(), rel_err: f64::INFINITY, inf_mismatch: 0, shape_ok: false };
+            return OutputError {
+                name: name.into(),
+                rel_err: f64::INFINITY,
+                inf_mismatch: 0,
+                shape_ok: false,
+            };
         }
     };
     if &ours.0 != rs {
-        return OutputError { name: name.into(), rel_err: f64::INFINITY, inf_mismatch: 0, shape_ok: false };
+        return OutputError {
+            name: name.into(),
+            rel_err: f64::INFINITY,
+            inf_mismatch: 0,
+            shape_ok: false,
+        };
     }
     let mut max_abs_ref = 1f64;
     let mut max_diff = 0f64;
     let mut inf_mismatch = 0;
     for (&a, &r) in ours.1.iter().zip(rd) {
         let (a_ninf, r_ninf) = (a == f32::NEG_INFINITY, r == f32::NEG_INFINITY);
-        if a_ninf != r_ninf || a.is_nan() || r.is_nan() || a == f32::INFINITY || r == f32::INFINITY {
+        if a_ninf != r_ninf || a.is_nan() || r.is_nan() || a == f32::INFINITY || r == f32::INFINITY
+        {
             inf_mismatch += 1;
         } else if !a_ninf {
             max_diff = max_diff.max((a as f64 - r as f64).abs());
             max_abs_ref = max_abs_ref.max((r as f64).abs());
         }
     }
-    OutputError { name: name.into(), rel_err: max_diff / max_abs_ref, inf_mismatch, shape_ok: true }
+    OutputError {
+        name: name.into(),
+        rel_err: max_diff / max_abs_ref,
+        inf_mismatch,
+        shape_ok: true,
+    }
 }
 
 /// Loads a fixture directory, runs the chain on `device` and returns the outputs; with
@@ -301,7 +345,13 @@ pub fn compare(name: &str, ours: &(Vec<usize>, Vec<f32>), reference: &HostTensor
 pub fn run_fixture(
     dir: &Path,
     device: &Device,
-) -> Result<(GlocalTextPathNavCMT, BTreeMap<String, (Vec<usize>, Vec<f32>)>), DuetError> {
+) -> Result<
+    (
+        GlocalTextPathNavCMT,
+        BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    ),
+    DuetError,
+> {
     let config = DuetConfig::from_json_file(&dir.join("config.json"))?;
     let (model, report) = config.init_official(&dir.join("weights.safetensors"), device)?;
     if !report.missing.is_empty() {
@@ -332,7 +382,9 @@ pub fn compare_all(
                 key: n.into(),
                 problem: "missing".into(),
             })?;
-            let o = ours.get(n).ok_or_else(|| DuetError::Shape(format!("no output {n}")))?;
+            let o = ours
+                .get(n)
+                .ok_or_else(|| DuetError::Shape(format!("no output {n}")))?;
             Ok(compare(n, o, r))
         })
         .collect()

@@ -8,7 +8,8 @@
 use std::path::Path;
 
 use burn::store::{
-    BurnToPyTorchAdapter, KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
+    BurnToPyTorchAdapter, KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore,
+    SafetensorsStore,
 };
 use burn::tensor::Device;
 
@@ -38,14 +39,20 @@ const PREFIX_RULE: (&str, &str) = (
 const LOAD_RULES: &[(&str, &str)] = &[
     (r"(^|\.)self\.", "${1}self_."),
     (r"\.net\.(\d+)\.", ".net.l${1}."),
-    (r"(vp_pos_embeddings|gmap_pos_embeddings)\.(\d+)\.", "${1}.l${2}."),
+    (
+        r"(vp_pos_embeddings|gmap_pos_embeddings)\.(\d+)\.",
+        "${1}.l${2}.",
+    ),
 ];
 
 /// Burn module path → official.
 const EXPORT_RULES: &[(&str, &str)] = &[
     (r"(^|\.)self_\.", "${1}self."),
     (r"\.net\.l(\d+)\.", ".net.${1}."),
-    (r"(vp_pos_embeddings|gmap_pos_embeddings)\.l(\d+)\.", "${1}.${2}."),
+    (
+        r"(vp_pos_embeddings|gmap_pos_embeddings)\.l(\d+)\.",
+        "${1}.${2}.",
+    ),
 ];
 
 fn remapper(rules: &[(&str, &str)]) -> Result<KeyRemapper, DuetError> {
@@ -85,9 +92,16 @@ impl GlocalTextPathNavCMT {
     /// (`.pt`/`.pth`/`.bin`, pretrained or fine-tuned). Tensors not in the file keep their current
     /// values; shape mismatches are errors.
     pub fn load_official(&mut self, path: &Path) -> Result<LoadReport, DuetError> {
-        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .unwrap_or("")
+            .to_ascii_lowercase();
         if !path.exists() {
-            return Err(DuetError::io(path, std::io::Error::from(std::io::ErrorKind::NotFound)));
+            return Err(DuetError::io(
+                path,
+                std::io::Error::from(std::io::ErrorKind::NotFound),
+            ));
         }
         let result = if ext == "safetensors" {
             let mut store = SafetensorsStore::from_file(path)
@@ -109,11 +123,19 @@ impl GlocalTextPathNavCMT {
         };
         if !result.errors.is_empty() {
             let msgs: Vec<String> = result.errors.iter().map(|e| e.to_string()).collect();
-            return Err(DuetError::Weights(format!("{}: {}", path.display(), msgs.join("; "))));
+            return Err(DuetError::Weights(format!(
+                "{}: {}",
+                path.display(),
+                msgs.join("; ")
+            )));
         }
         let report = LoadReport {
             loaded: result.applied.iter().map(|k| official_key(k)).collect(),
-            missing: result.missing.iter().map(|(k, _)| official_key(k)).collect(),
+            missing: result
+                .missing
+                .iter()
+                .map(|(k, _)| official_key(k))
+                .collect(),
             unused: result.unused.clone(),
         };
         tracing::info!(
@@ -134,8 +156,11 @@ impl GlocalTextPathNavCMT {
         let mut store = SafetensorsStore::from_bytes(None)
             .with_to_adapter(BurnToPyTorchAdapter)
             .remap(remapper(EXPORT_RULES)?);
-        self.save_into(&mut store).map_err(|e| DuetError::Weights(format!("export: {e}")))?;
-        store.get_bytes().map_err(|e| DuetError::Weights(format!("export: {e}")))
+        self.save_into(&mut store)
+            .map_err(|e| DuetError::Weights(format!("export: {e}")))?;
+        store
+            .get_bytes()
+            .map_err(|e| DuetError::Weights(format!("export: {e}")))
     }
 
     /// Writes [`Self::export_official_bytes`] to `path` atomically.

@@ -18,7 +18,8 @@ fn t2(v: Vec<f32>, s: [usize; 2], d: &Device) -> Tensor<2> {
 #[test]
 fn fused_logits_follow_the_official_scatter() {
     for (name, device) in test_devices() {
-        let vp = |v: &[i64]| -> Vec<Option<i64>> { v.iter().map(|&x| (x >= 0).then_some(x)).collect() };
+        let vp =
+            |v: &[i64]| -> Vec<Option<i64>> { v.iter().map(|&x| (x >= 0).then_some(x)).collect() };
         let gmap_vpids = vec![vp(&[-1, 10, 11, 12, 13, 14])];
         let cands = vec![vp(&[-1, 11, 12, 10, 13])];
         let visited = [false, true, true, false, false, false, false];
@@ -27,7 +28,11 @@ fn fused_logits_follow_the_official_scatter() {
         let (g0, g3, g4, g5) = (0.25f32, 16.0, 32.0, 64.0);
         let global = t2(vec![g0, NINF, NINF, g3, g4, g5, NINF], [1, 7], &device);
         let local = t2(vec![s, a, b, c, d, NINF], [1, 6], &device);
-        let fused: Vec<f32> = plan.apply(global, local, &device).into_data().iter::<f32>().collect();
+        let fused: Vec<f32> = plan
+            .apply(global, local, &device)
+            .into_data()
+            .iter::<f32>()
+            .collect();
         let want = [g0 + s, NINF, NINF, g3 + b, g4 + d, g5 + a + c, NINF];
         assert_eq!(fused, want, "{name}");
     }
@@ -51,12 +56,29 @@ fn fused_logits_are_differentiable() {
     let logp = burn::tensor::activation::log_softmax(fused, 1);
     let loss = logp.narrow(1, 5, 1).sum().neg();
     let grads = loss.backward();
-    let gl: Vec<f32> = local.grad(&grads).unwrap().into_data().iter::<f32>().collect();
-    let gg: Vec<f32> = global.grad(&grads).unwrap().into_data().iter::<f32>().collect();
-    assert!(gl.iter().chain(gg.iter()).all(|x| x.is_finite()), "{gl:?} {gg:?}");
+    let gl: Vec<f32> = local
+        .grad(&grads)
+        .unwrap()
+        .into_data()
+        .iter::<f32>()
+        .collect();
+    let gg: Vec<f32> = global
+        .grad(&grads)
+        .unwrap()
+        .into_data()
+        .iter::<f32>()
+        .collect();
+    assert!(
+        gl.iter().chain(gg.iter()).all(|x| x.is_finite()),
+        "{gl:?} {gg:?}"
+    );
     // slots 1 and 3 (visited candidates) feed node 14 through bw, like the global entry 5
     assert!((gl[1] - gg[5]).abs() < 1e-6 && (gl[3] - gg[5]).abs() < 1e-6);
-    assert!((gl[2] - gg[3]).abs() < 1e-6 && (gl[4] - gg[4]).abs() < 1e-6 && (gl[0] - gg[0]).abs() < 1e-6);
+    assert!(
+        (gl[2] - gg[3]).abs() < 1e-6
+            && (gl[4] - gg[4]).abs() < 1e-6
+            && (gl[0] - gg[0]).abs() < 1e-6
+    );
     assert_eq!(gl[5], 0.0);
     assert!(gg[5] < 0.0);
 }
@@ -65,23 +87,42 @@ fn fused_logits_are_differentiable() {
 /// scores = x xᵀ/√2; key padding gives −inf.
 #[test]
 fn pano_attention_matches_hand_computation() {
-    let c = DuetConfig::tiny().with_hidden_size(2).with_num_attention_heads(1);
+    let c = DuetConfig::tiny()
+        .with_hidden_size(2)
+        .with_num_attention_heads(1);
     for (name, device) in test_devices() {
         let mut mha = MultiheadAttention::new(&c, &device);
         let eye = [1.0f32, 0.0, 0.0, 1.0];
-        let w: Vec<f32> = eye.iter().chain(eye.iter()).chain(eye.iter()).copied().collect();
+        let w: Vec<f32> = eye
+            .iter()
+            .chain(eye.iter())
+            .chain(eye.iter())
+            .copied()
+            .collect();
         mha.in_proj_weight = Param::from_tensor(t2(w, [6, 2], &device));
         mha.out_proj.weight = Param::from_tensor(t2(eye.to_vec(), [2, 2], &device));
-        let x: Tensor<3> = Tensor::from_data(TensorData::new(vec![1.0f32, 0.0, 0.0, 1.0], [1, 2, 2]), &device);
-        let out: Vec<f32> = mha.forward(x.clone(), None).into_data().iter::<f32>().collect();
+        let x: Tensor<3> = Tensor::from_data(
+            TensorData::new(vec![1.0f32, 0.0, 0.0, 1.0], [1, 2, 2]),
+            &device,
+        );
+        let out: Vec<f32> = mha
+            .forward(x.clone(), None)
+            .into_data()
+            .iter::<f32>()
+            .collect();
         let e = (1.0f64 / 2f64.sqrt()).exp();
         let p = (e / (e + 1.0)) as f32;
         let want = [p, 1.0 - p, 1.0 - p, p];
         for (o, w) in out.iter().zip(want) {
             assert!((o - w).abs() < 1e-6, "{name}: {out:?} vs {want:?}");
         }
-        let pad: Tensor<2, Bool> = Tensor::from_data(TensorData::new(vec![false, true], [1, 2]), &device);
-        let out: Vec<f32> = mha.forward(x, Some(pad)).into_data().iter::<f32>().collect();
+        let pad: Tensor<2, Bool> =
+            Tensor::from_data(TensorData::new(vec![false, true], [1, 2]), &device);
+        let out: Vec<f32> = mha
+            .forward(x, Some(pad))
+            .into_data()
+            .iter::<f32>()
+            .collect();
         assert_eq!(out, vec![1.0, 0.0, 1.0, 0.0], "{name}");
     }
 }
@@ -92,13 +133,22 @@ fn language_mask_is_additive_minus_10000() {
     for (name, device) in test_devices() {
         device.seed(5);
         let model = DuetConfig::tiny().init(&device);
-        let ids = Tensor::<2, Int>::from_data(TensorData::new(vec![101i64, 7, 102, 0, 0, 0, 0, 0], [2, 4]), &device);
+        let ids = Tensor::<2, Int>::from_data(
+            TensorData::new(vec![101i64, 7, 102, 0, 0, 0, 0, 0], [2, 4]),
+            &device,
+        );
         let masks = Tensor::<2, Bool>::from_data(
-            TensorData::new(vec![true, true, true, false, false, false, false, false], [2, 4]),
+            TensorData::new(
+                vec![true, true, true, false, false, false, false, false],
+                [2, 4],
+            ),
             &device,
         );
         let out: Vec<f32> = model
-            .language(LanguageInput { txt_ids: ids, txt_masks: masks })
+            .language(LanguageInput {
+                txt_ids: ids,
+                txt_masks: masks,
+            })
             .into_data()
             .iter::<f32>()
             .collect();
@@ -115,43 +165,91 @@ fn navigation_masks_logits_as_the_reference() {
         let model = c.init(&device);
         let (b, lt, lp, d) = (2usize, 5usize, 4usize, c.hidden_size);
         let txt_masks = Tensor::<2, Bool>::from_data(
-            TensorData::new((0..b * lt).map(|i| i % lt < [5, 3][i / lt]).collect::<Vec<_>>(), [b, lt]),
+            TensorData::new(
+                (0..b * lt)
+                    .map(|i| i % lt < [5, 3][i / lt])
+                    .collect::<Vec<_>>(),
+                [b, lt],
+            ),
             &device,
         );
         let txt_embeds = model.language(LanguageInput {
-            txt_ids: Tensor::from_data(TensorData::new((0..(b * lt) as i64).map(|i| 1 + i % 50).collect::<Vec<_>>(), [b, lt]), &device),
+            txt_ids: Tensor::from_data(
+                TensorData::new(
+                    (0..(b * lt) as i64).map(|i| 1 + i % 50).collect::<Vec<_>>(),
+                    [b, lt],
+                ),
+                &device,
+            ),
             txt_masks: txt_masks.clone(),
         });
         let nav_types = vec![1i64, 1, 0, 0, 1, 0, 0, 0];
         let pano = model
             .panorama(PanoramaInput {
-                view_img_fts: Tensor::random([b, lp, c.image_feat_size], burn::tensor::Distribution::Default, &device),
-                loc_fts: Tensor::random([b, lp, c.angle_feat_size + 3], burn::tensor::Distribution::Default, &device),
+                view_img_fts: Tensor::random(
+                    [b, lp, c.image_feat_size],
+                    burn::tensor::Distribution::Default,
+                    &device,
+                ),
+                loc_fts: Tensor::random(
+                    [b, lp, c.angle_feat_size + 3],
+                    burn::tensor::Distribution::Default,
+                    &device,
+                ),
                 nav_types: Tensor::from_data(TensorData::new(nav_types.clone(), [b, lp]), &device),
                 view_lens: vec![4, 2],
             })
             .unwrap();
         let lv = lp + 1;
         let lg = 5;
-        let vp_img_embeds = Tensor::cat(vec![Tensor::zeros([b, 1, d], &device), pano.pano_embeds], 1);
+        let vp_img_embeds =
+            Tensor::cat(vec![Tensor::zeros([b, 1, d], &device), pano.pano_embeds], 1);
         let gmask = [true, true, true, true, true, true, true, true, false, false];
-        let visited = [false, true, false, false, false, false, true, false, false, false];
+        let visited = [
+            false, true, false, false, false, false, true, false, false, false,
+        ];
         let vmask: Vec<bool> = (0..b * lv).map(|i| i % lv < [5, 3][i / lv]).collect();
-        let nav_mask: Vec<bool> = (0..b * lv).map(|i| i % lv == 0 || nav_types[(i / lv) * lp + i % lv - 1] == 1).collect();
-        let bools = |v: &[bool], s: [usize; 2]| Tensor::<2, Bool>::from_data(TensorData::new(v.to_vec(), s), &device);
+        let nav_mask: Vec<bool> = (0..b * lv)
+            .map(|i| i % lv == 0 || nav_types[(i / lv) * lp + i % lv - 1] == 1)
+            .collect();
+        let bools = |v: &[bool], s: [usize; 2]| {
+            Tensor::<2, Bool>::from_data(TensorData::new(v.to_vec(), s), &device)
+        };
         let out = model
             .navigation(NavigationInput {
                 txt_embeds,
                 txt_masks,
-                gmap_img_embeds: Tensor::random([b, lg, d], burn::tensor::Distribution::Default, &device),
-                gmap_step_ids: Tensor::from_data(TensorData::new(vec![0i64, 1, 0, 0, 0, 0, 1, 0, 0, 0], [b, lg]), &device),
-                gmap_pos_fts: Tensor::random([b, lg, 7], burn::tensor::Distribution::Default, &device),
+                gmap_img_embeds: Tensor::random(
+                    [b, lg, d],
+                    burn::tensor::Distribution::Default,
+                    &device,
+                ),
+                gmap_step_ids: Tensor::from_data(
+                    TensorData::new(vec![0i64, 1, 0, 0, 0, 0, 1, 0, 0, 0], [b, lg]),
+                    &device,
+                ),
+                gmap_pos_fts: Tensor::random(
+                    [b, lg, 7],
+                    burn::tensor::Distribution::Default,
+                    &device,
+                ),
                 gmap_masks: bools(&gmask, [b, lg]),
-                gmap_pair_dists: Tensor::random([b, lg, lg], burn::tensor::Distribution::Default, &device),
+                gmap_pair_dists: Tensor::random(
+                    [b, lg, lg],
+                    burn::tensor::Distribution::Default,
+                    &device,
+                ),
                 gmap_visited_masks: bools(&visited, [b, lg]),
-                gmap_vpids: vec![vec![None, Some(0), Some(1), Some(2), Some(3)], vec![None, Some(0), Some(1)]],
+                gmap_vpids: vec![
+                    vec![None, Some(0), Some(1), Some(2), Some(3)],
+                    vec![None, Some(0), Some(1)],
+                ],
                 vp_img_embeds,
-                vp_pos_fts: Tensor::random([b, lv, 14], burn::tensor::Distribution::Default, &device),
+                vp_pos_fts: Tensor::random(
+                    [b, lv, 14],
+                    burn::tensor::Distribution::Default,
+                    &device,
+                ),
                 vp_masks: bools(&vmask, [b, lv]),
                 vp_nav_masks: bools(&nav_mask, [b, lv]),
                 vp_cand_vpids: vec![vec![None, Some(1), Some(2)], vec![None, Some(1)]],
@@ -159,7 +257,11 @@ fn navigation_masks_logits_as_the_reference() {
             .unwrap();
         let g: Vec<f32> = out.global_logits.into_data().iter::<f32>().collect();
         for (i, v) in g.iter().enumerate() {
-            assert_eq!(*v == NINF, visited[i] || !gmask[i], "{name}: global {i} = {v}");
+            assert_eq!(
+                *v == NINF,
+                visited[i] || !gmask[i],
+                "{name}: global {i} = {v}"
+            );
         }
         let l: Vec<f32> = out.local_logits.into_data().iter::<f32>().collect();
         for (i, v) in l.iter().enumerate() {
@@ -167,7 +269,11 @@ fn navigation_masks_logits_as_the_reference() {
         }
         let f: Vec<f32> = out.fused_logits.into_data().iter::<f32>().collect();
         for (i, v) in f.iter().enumerate() {
-            assert_eq!(*v == NINF, visited[i] || !gmask[i], "{name}: fused {i} = {v}");
+            assert_eq!(
+                *v == NINF,
+                visited[i] || !gmask[i],
+                "{name}: fused {i} = {v}"
+            );
         }
         // item 0: slot 2 (node 1) is unvisited and candidate 2's... node 1 is cand slot 1
         assert!((f[2] - (g[2] + l[1])).abs() < 1e-5);

@@ -13,7 +13,9 @@ fn fixture_dirs() -> Vec<PathBuf> {
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(&root)
         .map(|rd| {
             rd.filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.join("config.json").is_file() && p.join("outputs.safetensors").is_file())
+                .filter(|p| {
+                    p.join("config.json").is_file() && p.join("outputs.safetensors").is_file()
+                })
                 .collect()
         })
         .unwrap_or_default();
@@ -31,7 +33,8 @@ fn all_fixtures_match_the_official_model() {
     let mut failures = Vec::new();
     for dir in &dirs {
         for (backend, device) in test_devices() {
-            let (_, outs) = run_fixture(dir, &device).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+            let (_, outs) =
+                run_fixture(dir, &device).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
             let errs = compare_all(&outs, &dir.join("outputs.safetensors")).unwrap();
             assert_eq!(errs.len(), OUTPUT_NAMES.len());
             for e in errs {
@@ -49,18 +52,26 @@ fn all_fixtures_match_the_official_model() {
             }
         }
     }
-    assert!(failures.is_empty(), "parity failures:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "parity failures:\n{}",
+        failures.join("\n")
+    );
 }
 
 /// Fixture-shaped inputs (B = 2, Lt = 6, Lp = 5, Lg = 5) with padding, visited nodes and a
 /// backtrack candidate; values from a fixed LCG.
-fn synthetic_inputs(c: &obvln_duet::DuetConfig) -> std::collections::BTreeMap<String, obvln_duet::parity::HostTensor> {
+fn synthetic_inputs(
+    c: &obvln_duet::DuetConfig,
+) -> std::collections::BTreeMap<String, obvln_duet::parity::HostTensor> {
     use obvln_duet::parity::HostTensor;
     let mut state = 12345u64;
     let mut rnd = move |n: usize| -> Vec<f32> {
         (0..n)
             .map(|_| {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
             })
             .collect()
@@ -70,23 +81,77 @@ fn synthetic_inputs(c: &obvln_duet::DuetConfig) -> std::collections::BTreeMap<St
     let f = |shape: Vec<usize>, data: Vec<f32>| HostTensor::Float { shape, data };
     let i = |shape: Vec<usize>, data: Vec<i64>| HostTensor::Int { shape, data };
     let mut m = std::collections::BTreeMap::new();
-    m.insert("txt_ids".into(), i(vec![b, lt], vec![101, 5, 9, 13, 17, 102, 101, 8, 102, 0, 0, 0]));
-    m.insert("txt_masks".into(), i(vec![b, lt], vec![1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0]));
-    m.insert("view_img_fts".into(), f(vec![b, lp, c.image_feat_size], rnd(b * lp * c.image_feat_size)));
-    m.insert("loc_fts".into(), f(vec![b, lp, c.angle_feat_size + 3], rnd(b * lp * (c.angle_feat_size + 3))));
-    m.insert("nav_types".into(), i(vec![b, lp], vec![1, 1, 1, 0, 0, 1, 0, 0, 0, 0]));
+    m.insert(
+        "txt_ids".into(),
+        i(
+            vec![b, lt],
+            vec![101, 5, 9, 13, 17, 102, 101, 8, 102, 0, 0, 0],
+        ),
+    );
+    m.insert(
+        "txt_masks".into(),
+        i(vec![b, lt], vec![1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0]),
+    );
+    m.insert(
+        "view_img_fts".into(),
+        f(
+            vec![b, lp, c.image_feat_size],
+            rnd(b * lp * c.image_feat_size),
+        ),
+    );
+    m.insert(
+        "loc_fts".into(),
+        f(
+            vec![b, lp, c.angle_feat_size + 3],
+            rnd(b * lp * (c.angle_feat_size + 3)),
+        ),
+    );
+    m.insert(
+        "nav_types".into(),
+        i(vec![b, lp], vec![1, 1, 1, 0, 0, 1, 0, 0, 0, 0]),
+    );
     m.insert("view_lens".into(), i(vec![b], vec![5, 3]));
     m.insert("gmap_img_embeds".into(), f(vec![b, lg, d], rnd(b * lg * d)));
-    m.insert("gmap_step_ids".into(), i(vec![b, lg], vec![0, 1, 2, 0, 0, 0, 1, 0, 0, 0]));
+    m.insert(
+        "gmap_step_ids".into(),
+        i(vec![b, lg], vec![0, 1, 2, 0, 0, 0, 1, 0, 0, 0]),
+    );
     m.insert("gmap_pos_fts".into(), f(vec![b, lg, 7], rnd(b * lg * 7)));
-    m.insert("gmap_masks".into(), i(vec![b, lg], vec![1, 1, 1, 1, 1, 1, 1, 1, 0, 0]));
-    m.insert("gmap_pair_dists".into(), f(vec![b, lg, lg], rnd(b * lg * lg).iter().map(|x| 3.0 * x.abs()).collect()));
-    m.insert("gmap_visited_masks".into(), i(vec![b, lg], vec![0, 1, 1, 0, 0, 0, 1, 0, 0, 0]));
-    m.insert("gmap_vpids".into(), i(vec![b, lg], vec![-1, 0, 1, 2, 3, -1, 0, 1, -1, -1]));
+    m.insert(
+        "gmap_masks".into(),
+        i(vec![b, lg], vec![1, 1, 1, 1, 1, 1, 1, 1, 0, 0]),
+    );
+    m.insert(
+        "gmap_pair_dists".into(),
+        f(
+            vec![b, lg, lg],
+            rnd(b * lg * lg).iter().map(|x| 3.0 * x.abs()).collect(),
+        ),
+    );
+    m.insert(
+        "gmap_visited_masks".into(),
+        i(vec![b, lg], vec![0, 1, 1, 0, 0, 0, 1, 0, 0, 0]),
+    );
+    m.insert(
+        "gmap_vpids".into(),
+        i(vec![b, lg], vec![-1, 0, 1, 2, 3, -1, 0, 1, -1, -1]),
+    );
     m.insert("vp_pos_fts".into(), f(vec![b, lv, 14], rnd(b * lv * 14)));
-    m.insert("vp_masks".into(), i(vec![b, lv], vec![1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0]));
-    m.insert("vp_nav_masks".into(), i(vec![b, lv], vec![1, 1, 1, 1, 0, 0, 1, 1, 0, 0, 0, 0]));
-    m.insert("vp_cand_vpids".into(), i(vec![b, lv], vec![-1, 0, 2, 3, -1, -1, -1, 1, -1, -1, -1, -1]));
+    m.insert(
+        "vp_masks".into(),
+        i(vec![b, lv], vec![1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0]),
+    );
+    m.insert(
+        "vp_nav_masks".into(),
+        i(vec![b, lv], vec![1, 1, 1, 1, 0, 0, 1, 1, 0, 0, 0, 0]),
+    );
+    m.insert(
+        "vp_cand_vpids".into(),
+        i(
+            vec![b, lv],
+            vec![-1, 0, 2, 3, -1, -1, -1, 1, -1, -1, -1, -1],
+        ),
+    );
     m
 }
 
@@ -94,7 +159,7 @@ fn synthetic_inputs(c: &obvln_duet::DuetConfig) -> std::collections::BTreeMap<St
 /// reference fixtures are absent) and the expected −inf pattern.
 #[test]
 fn backends_agree_on_a_synthetic_chain() {
-    use obvln_duet::parity::{compare, run_chain, HostTensor};
+    use obvln_duet::parity::{HostTensor, compare, run_chain};
     let c = obvln_duet::DuetConfig::tiny();
     let dir = tempfile::tempdir().unwrap();
     let w = dir.path().join("w.safetensors");
@@ -110,7 +175,13 @@ fn backends_agree_on_a_synthetic_chain() {
         let fused = &outs["fused_logits"].1;
         let ninf: Vec<bool> = fused.iter().map(|x| *x == f32::NEG_INFINITY).collect();
         // visited (1, 2 / 6) and padded (8, 9) slots
-        assert_eq!(ninf, vec![false, true, true, false, false, false, true, false, true, true], "{backend}");
+        assert_eq!(
+            ninf,
+            vec![
+                false, true, true, false, false, false, true, false, true, true
+            ],
+            "{backend}"
+        );
         match &first {
             None => first = Some(outs),
             Some(reference) => {

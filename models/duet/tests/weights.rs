@@ -25,7 +25,11 @@ fn official_keys() -> Vec<(String, Vec<usize>)> {
         .collect()
 }
 
-fn export_map(model: &GlocalTextPathNavCMT, dir: &std::path::Path, name: &str) -> BTreeMap<String, HostTensor> {
+fn export_map(
+    model: &GlocalTextPathNavCMT,
+    dir: &std::path::Path,
+    name: &str,
+) -> BTreeMap<String, HostTensor> {
     let p = dir.join(name);
     model.export_official(&p).expect("export");
     read_safetensors(&p).expect("read export")
@@ -47,7 +51,10 @@ fn base_export_has_exactly_the_official_keys_and_shapes() {
     assert_eq!(official.len(), 423);
     let missing: Vec<_> = official.keys().filter(|k| !ours.contains_key(*k)).collect();
     let extra: Vec<_> = ours.keys().filter(|k| !official.contains_key(*k)).collect();
-    assert!(missing.is_empty() && extra.is_empty(), "missing {missing:?}\nextra {extra:?}");
+    assert!(
+        missing.is_empty() && extra.is_empty(),
+        "missing {missing:?}\nextra {extra:?}"
+    );
     for (k, s) in &official {
         assert_eq!(&ours[k], s, "shape of {k}");
     }
@@ -64,9 +71,18 @@ fn export_uses_pytorch_layouts_and_spec_init() {
     let dir = tempfile::tempdir().unwrap();
     let m = export_map(&model, dir.path(), "w.safetensors");
     // Linear weights [out, in]; our burn weight is [in, out].
-    let HostTensor::Float { shape, data } = &m["img_embeddings.img_linear.weight"] else { panic!() };
+    let HostTensor::Float { shape, data } = &m["img_embeddings.img_linear.weight"] else {
+        panic!()
+    };
     assert_eq!(shape, &vec![c.hidden_size, c.image_feat_size]);
-    let ours: Vec<f32> = model.img_embeddings.img_linear.weight.val().into_data().iter::<f32>().collect();
+    let ours: Vec<f32> = model
+        .img_embeddings
+        .img_linear
+        .weight
+        .val()
+        .into_data()
+        .iter::<f32>()
+        .collect();
     // ours[i * out + o] == exported[o * in + i]
     let (din, dout) = (c.image_feat_size, c.hidden_size);
     for i in [0, 3, din - 1] {
@@ -75,11 +91,16 @@ fn export_uses_pytorch_layouts_and_spec_init() {
         }
     }
     // LN 1/0, padding row of word embeddings zero, in_proj Xavier bound, linear std ≈ 0.02.
-    let HostTensor::Float { data: ln, .. } = &m["embeddings.LayerNorm.weight"] else { panic!() };
+    let HostTensor::Float { data: ln, .. } = &m["embeddings.LayerNorm.weight"] else {
+        panic!()
+    };
     assert!(ln.iter().all(|&x| x == 1.0));
-    let HostTensor::Float { data: we, .. } = &m["embeddings.word_embeddings.weight"] else { panic!() };
+    let HostTensor::Float { data: we, .. } = &m["embeddings.word_embeddings.weight"] else {
+        panic!()
+    };
     assert!(we[..c.hidden_size].iter().all(|&x| x == 0.0));
-    let HostTensor::Float { shape, data: ip } = &m["img_embeddings.pano_encoder.layers.0.self_attn.in_proj_weight"]
+    let HostTensor::Float { shape, data: ip } =
+        &m["img_embeddings.pano_encoder.layers.0.self_attn.in_proj_weight"]
     else {
         panic!()
     };
@@ -87,10 +108,16 @@ fn export_uses_pytorch_layouts_and_spec_init() {
     let bound = (6.0f32 / (4 * c.hidden_size) as f32).sqrt();
     assert!(ip.iter().all(|x| x.abs() <= bound));
     assert!(ip.iter().any(|x| x.abs() > 0.8 * bound));
-    let HostTensor::Float { data: w, .. } = &m["lang_encoder.layer.0.intermediate.dense.weight"] else { panic!() };
+    let HostTensor::Float { data: w, .. } = &m["lang_encoder.layer.0.intermediate.dense.weight"]
+    else {
+        panic!()
+    };
     let std = (w.iter().map(|x| (*x as f64).powi(2)).sum::<f64>() / w.len() as f64).sqrt();
     assert!((std - 0.02).abs() < 0.002, "std {std}");
-    let HostTensor::Float { data: bias, .. } = &m["lang_encoder.layer.0.intermediate.dense.bias"] else { panic!() };
+    let HostTensor::Float { data: bias, .. } = &m["lang_encoder.layer.0.intermediate.dense.bias"]
+    else {
+        panic!()
+    };
     assert!(bias.iter().all(|&x| x == 0.0));
 }
 
@@ -106,11 +133,22 @@ fn load_export_reload_round_trip_is_bit_identical() {
         device.seed(12);
         let mut b = c.init(&device);
         let report = b.load_official(&first).unwrap();
-        assert!(report.missing.is_empty(), "{name}: missing {:?}", report.missing);
-        assert!(report.unused.is_empty(), "{name}: unused {:?}", report.unused);
+        assert!(
+            report.missing.is_empty(),
+            "{name}: missing {:?}",
+            report.missing
+        );
+        assert!(
+            report.unused.is_empty(),
+            "{name}: unused {:?}",
+            report.unused
+        );
         let second = dir.path().join(format!("{name}-b.safetensors"));
         b.export_official(&second).unwrap();
-        let (ra, rb) = (read_safetensors(&first).unwrap(), read_safetensors(&second).unwrap());
+        let (ra, rb) = (
+            read_safetensors(&first).unwrap(),
+            read_safetensors(&second).unwrap(),
+        );
         assert_eq!(ra, rb, "{name}");
         assert_eq!(report.loaded.len(), ra.len());
     }
