@@ -168,7 +168,7 @@ fn bool2(data: Vec<bool>, shape: [usize; 2], device: &Device) -> Tensor<2, Bool>
 
 fn host_f32<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, AgentError> {
     t.into_data()
-        .to_vec::<f32>()
+        .try_to_vec::<f32>()
         .map_err(|e| AgentError::Tensor(format!("{e:?}")))
 }
 

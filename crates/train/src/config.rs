@@ -341,6 +341,7 @@ impl DeviceSpec {
     }
 
     /// The burn device (without autodiff).
+    #[allow(deprecated)]
     pub fn device(self) -> Result<burn::tensor::Device, String> {
         match self {
             Self::Flex => Ok(burn::tensor::Device::flex()),

@@ -1,7 +1,7 @@
 //! Everything a run reads from the data root: scans, features, instructions, R2R-UNO block sets,
 //! and the episodes built from them (`construct_instrs`, `DynamicBatch`, `AugBatch`).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
