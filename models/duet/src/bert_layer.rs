@@ -1,5 +1,6 @@
 //! `BertSelfAttention`/`BertOutAttention`, `BertSelfOutput`, `BertAttention`, `BertIntermediate`,
 //! `BertOutput`, `BertLayer` (map_nav_src/models/vilmodel.py).
+#![allow(non_snake_case)] // official module name `LayerNorm`
 
 use burn::module::Module;
 use burn::nn::{Dropout, LayerNorm, Linear};

@@ -1,4 +1,5 @@
 //! `BertEmbeddings` (map_nav_src/models/vilmodel.py).
+#![allow(non_snake_case)] // official module name `LayerNorm`
 
 use burn::module::Module;
 use burn::nn::{Dropout, Embedding, LayerNorm};

@@ -60,6 +60,7 @@ impl DuetError {
 }
 
 /// Devices the tests and tools run on: flex, plus libtorch CPU with feature `tch`.
+#[allow(deprecated)] // burn-tch is marked deprecated upstream but works in 0.22.1
 pub fn test_devices() -> Vec<(&'static str, burn::tensor::Device)> {
     #[allow(unused_mut)]
     let mut v = vec![("flex", burn::tensor::Device::flex())];
@@ -69,6 +70,7 @@ pub fn test_devices() -> Vec<(&'static str, burn::tensor::Device)> {
 }
 
 /// Device by name: `flex` (default CPU), `tch-cpu`, `tch-cuda` / `tch-cuda:N` (feature `tch`).
+#[allow(deprecated)]
 pub fn device_by_name(name: &str) -> Result<burn::tensor::Device, DuetError> {
     match name {
         "flex" | "cpu" => Ok(burn::tensor::Device::flex()),
