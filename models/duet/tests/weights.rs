@@ -1,6 +1,7 @@
 //! Official key set, export layout and load → export → reload round trips.
 
 use std::collections::BTreeMap;
+use std::path::Path;
 
 use burn::tensor::Device;
 use obvln_duet::parity::{HostTensor, read_safetensors};
@@ -202,4 +203,32 @@ fn shape_mismatch_is_an_error() {
     let mut other = DuetConfig::tiny().with_intermediate_size(96).init(&device);
     let err = other.load_official(&p).unwrap_err().to_string();
     assert!(err.contains("intermediate"), "{err}");
+}
+
+/// Torch checkpoints in the two official layouts (pretrained `module.bert.*` + heads + extra
+/// pretraining tensors; fine-tuned `{"vln_bert": {"state_dict": {"vln_bert.*"}}}`), written by
+/// `torch.save` from one of our exports, load to the same weights.
+#[test]
+fn torch_checkpoints_load_like_the_safetensors_export() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/pt");
+    if !dir.join("pretrained.pt").is_file() {
+        eprintln!("no .pt fixtures: skipping");
+        return;
+    }
+    let device = Device::flex();
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/h32_l2p1x2_sprel_fuse");
+    let c = DuetConfig::from_json_file(&fx.join("config.json")).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let (base, _) = c
+        .init_official(&fx.join("weights.safetensors"), &device)
+        .unwrap();
+    let want = export_map(&base, tmp.path(), "want.safetensors");
+    for name in ["pretrained.pt", "finetuned.pt"] {
+        let mut m = c.init(&device);
+        let r = m.load_official(&dir.join(name)).unwrap();
+        assert!(r.missing.is_empty(), "{name}: missing {:?}", r.missing);
+        eprintln!("{name}: unused {:?}", r.unused);
+        let got = export_map(&m, tmp.path(), "x.safetensors");
+        assert_eq!(got, want, "{name}");
+    }
 }
