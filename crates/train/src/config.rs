@@ -551,7 +551,9 @@ mod tests {
         assert!(e.contains("batch_sise"), "{e}");
         let e = parse("[train]\nbatch_size = 0\n").unwrap_err().to_string();
         assert!(e.contains("train.batch_size"), "{e}");
-        let e = parse("device = \"gpu\"\n").unwrap_err().to_string();
+        let e = Config::from_toml(&format!("device = \"gpu\"\n{MIN}"), Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("device") && e.contains("tch-cuda:N"), "{e}");
         let e = parse(
             "[sampling]\nkind = \"curriculum\"\nalpha_max = 2.0\nc = 10.0\nunit = \"resets\"\n",

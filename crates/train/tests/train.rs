@@ -4,6 +4,13 @@ use std::path::{Path, PathBuf};
 
 use train::{Config, RunOptions};
 
+/// The burn device RNG is process-global: tests that train must not run concurrently.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn world(dir: &Path) -> PathBuf {
     let root = dir.join("synthetic");
     let cfg = obvln_synth::SynthConfig {
@@ -74,6 +81,7 @@ fn train_lines(run_dir: &Path) -> Vec<serde_json::Value> {
 
 #[test]
 fn resume_continues_exactly() {
+    let _g = serial();
     let tmp = tempfile::tempdir().unwrap();
     let root = world(tmp.path());
     let runs = tmp.path().join("runs");
@@ -127,6 +135,7 @@ fn resume_continues_exactly() {
 
 #[test]
 fn nan_loss_stops_and_keeps_last_good_checkpoint() {
+    let _g = serial();
     let tmp = tempfile::tempdir().unwrap();
     let root = world(tmp.path());
     let runs = tmp.path().join("runs");
@@ -191,6 +200,7 @@ fn missing_data_lists_what_is_absent() {
 #[cfg(feature = "tch")]
 #[test]
 fn libtorch_cpu_matches_flex() {
+    let _g = serial();
     let tmp = tempfile::tempdir().unwrap();
     let root = world(tmp.path());
     let runs = tmp.path().join("runs");
