@@ -210,7 +210,8 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
             "== generating the synthetic world in {}",
             args.data.display()
         );
-        obvln_synth::generate(&obvln_synth::SynthConfig::default(), &args.data)?;
+        // dim 64 keeps the demo world small (19 MB) and fast; the tiny model projects it anyway.
+        obvln_synth::generate(&obvln_synth::SynthConfig::tiny(0), &args.data)?;
     }
     let mut runs = Vec::new();
     for c in &args.configs {
