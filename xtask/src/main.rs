@@ -19,7 +19,10 @@ mod synth;
 mod uno;
 
 #[derive(Parser)]
-#[command(name = "cargo xtask", about = "obvln-rs tasks: data preparation, evaluation, export, benchmarks")]
+#[command(
+    name = "cargo xtask",
+    about = "obvln-rs tasks: data preparation, evaluation, export, benchmarks"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

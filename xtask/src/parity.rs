@@ -32,7 +32,8 @@ pub fn run(args: ParityArgs) -> anyhow::Result<()> {
         bail!("unknown model `{}` (only `duet`)", args.model);
     }
     let device = obvln_duet::device_by_name(&args.device)?;
-    let (_, outs) = run_fixture(&args.dir, &device).with_context(|| format!("running {}", args.dir.display()))?;
+    let (_, outs) = run_fixture(&args.dir, &device)
+        .with_context(|| format!("running {}", args.dir.display()))?;
     let reference = args.dir.join("outputs.safetensors");
     let has_reference = reference.is_file() && !obvln_duet::parity::is_our_output(&reference);
     let out = args.out.clone().unwrap_or_else(|| {

@@ -26,14 +26,19 @@ pub struct UnoArgs {
 }
 
 pub fn data_dir(arg: Option<PathBuf>) -> anyhow::Result<PathBuf> {
-    arg.or_else(obvln_io::data_dir)
-        .with_context(|| format!("no data dir: pass --data-dir or set {}", obvln_io::DATA_DIR_ENV))
+    arg.or_else(obvln_io::data_dir).with_context(|| {
+        format!(
+            "no data dir: pass --data-dir or set {}",
+            obvln_io::DATA_DIR_ENV
+        )
+    })
 }
 
 pub fn run(args: UnoArgs) -> anyhow::Result<()> {
     let dir = data_dir(args.data_dir)?;
     let t0 = Instant::now();
-    let input = UnoInput::load(&dir).with_context(|| format!("loading R2R-UNO inputs from {}", dir.display()))?;
+    let input = UnoInput::load(&dir)
+        .with_context(|| format!("loading R2R-UNO inputs from {}", dir.display()))?;
     tracing::info!(
         "loaded {} paths over {} scans in {:.3}s",
         input.paths.len(),
@@ -43,14 +48,20 @@ pub fn run(args: UnoArgs) -> anyhow::Result<()> {
     // Everything is computed before anything is written: an error leaves no new files.
     let t = Instant::now();
     let lists = obvln_uno::block_edge_list(&input);
-    let mut outputs = vec![("block_edge_list.json".to_string(), obvln_uno::edge_list_json_bytes(&input, &lists))];
+    let mut outputs = vec![(
+        "block_edge_list.json".to_string(),
+        obvln_uno::edge_list_json_bytes(&input, &lists),
+    )];
     let mut stats = Vec::new();
     for &n in &args.blocks {
         let pb = obvln_io::progress_bar(input.paths.len() as u64, &format!("Block-{n}"));
         let set = obvln_uno::generate_with_progress(&input, n, args.fidelity, &pb)?;
         pb.finish_and_clear();
         stats.push(obvln_uno::block_stats(&input, &set));
-        outputs.push((format!("block_{n}_edge_list.json"), obvln_uno::block_json_bytes(&input, &set)));
+        outputs.push((
+            format!("block_{n}_edge_list.json"),
+            obvln_uno::block_json_bytes(&input, &set),
+        ));
     }
     let gen_s = t.elapsed().as_secs_f64();
     let edges: usize = lists.iter().map(Vec::len).sum();
@@ -66,10 +77,19 @@ pub fn run(args: UnoArgs) -> anyhow::Result<()> {
         obvln_io::atomic_write_bytes(&p, bytes)?;
         tracing::info!("wrote {} ({} bytes)", p.display(), bytes.len());
     }
-    println!("R2R-UNO ({:?} fidelity) from {}", args.fidelity, dir.display());
+    println!(
+        "R2R-UNO ({:?} fidelity) from {}",
+        args.fidelity,
+        dir.display()
+    );
     println!("block_edge_list.json: {edge_paths} paths, {edges} edges");
     print!("{}", obvln_uno::table1(&stats));
-    println!("paper Table 1: Block-1 22,982 (mean 8.15), Block-2 37,900 (9.67), Block-3 33,599 (11.13); 98.8% of paths obstructable");
-    println!("generation + serialization {gen_s:.3}s, total {:.3}s", t0.elapsed().as_secs_f64());
+    println!(
+        "paper Table 1: Block-1 22,982 (mean 8.15), Block-2 37,900 (9.67), Block-3 33,599 (11.13); 98.8% of paths obstructable"
+    );
+    println!(
+        "generation + serialization {gen_s:.3}s, total {:.3}s",
+        t0.elapsed().as_secs_f64()
+    );
     Ok(())
 }
