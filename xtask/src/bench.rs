@@ -15,6 +15,9 @@ pub struct BenchArgs {
 pub enum BenchWhat {
     /// Time R2R-UNO step00 + Blocks 1-3 (released Python: ~208 CPU-seconds).
     Uno(BenchUnoArgs),
+    /// Time one synthetic DUET training rollout (language, 6 × panorama + navigation, CE, backward, AdamW).
+    #[cfg(feature = "model")]
+    DuetStep(crate::bench_duet::BenchDuetArgs),
 }
 
 #[derive(Args, Debug)]
@@ -36,5 +39,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             print!("{}", obvln_uno::bench(&dir, a.runs, a.fidelity)?);
             Ok(())
         }
+        #[cfg(feature = "model")]
+        BenchWhat::DuetStep(a) => crate::bench_duet::run(a),
     }
 }

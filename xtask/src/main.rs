@@ -5,6 +5,8 @@
 use clap::{Parser, Subcommand};
 
 mod bench;
+#[cfg(feature = "model")]
+mod bench_duet;
 mod candidates;
 #[cfg(feature = "model")]
 mod eval;
