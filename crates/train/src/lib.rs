@@ -15,7 +15,7 @@ use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 use obvln_agent::params::{clip_grad_norm, stable_param_ids};
-use obvln_agent::{AgentConfig, Feedback, GraphMode, Strategy, rollout};
+use obvln_agent::{AgentConfig, Feedback, GraphMode, RolloutOutput, Strategy, rollout};
 use obvln_duet::{DuetConfig, GlocalTextPathNavCMT};
 use obvln_env::{EnvConfig, Episode, NavEnv};
 use rand::SeedableRng;
@@ -242,11 +242,51 @@ pub struct NonFinite {
 }
 
 impl Trainer {
+    /// Draws the next training batch (R2R or augmentation, with the configured sampling strategy)
+    /// and runs one training rollout on it; returns the rollout and the batch's α.
+    fn rollout_new_batch(
+        &mut self,
+        use_aug: bool,
+        feedback: Feedback,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(RolloutOutput, f64)> {
+        let items = if use_aug {
+            &self.data.aug
+        } else {
+            &self.data.train
+        };
+        let (eps, alpha) = next_episodes(
+            items,
+            &self.cfg,
+            &mut self.state,
+            use_aug,
+            rng,
+            &mut self.orders[use_aug as usize],
+        );
+        let env = if use_aug {
+            &mut self.aug_env
+        } else {
+            &mut self.env
+        };
+        let out = rollout(
+            &self.model,
+            env,
+            eps,
+            feedback,
+            true,
+            &self.agent,
+            rng,
+            &self.device,
+        )?;
+        Ok((out, alpha))
+    }
+
     /// One DUET dagger iteration (duet.md §5.1), top to bottom:
     /// zero loss → teacher-forced rollout on a new batch (weight `ml_weight`) → sampled rollout on
     /// another new batch (weight 1) → NaN guard → one backward → global grad-norm clip → AdamW step.
     pub fn train_iteration(&mut self, inject_nan: bool) -> Result<IterStats> {
-        let cfg = &self.cfg;
+        // a copy, so the rollouts below can borrow `self` mutably
+        let cfg = &self.cfg.clone();
         let it = self.state.step;
         // every random choice of this iteration comes from (seed, iteration): exact resume
         self.device.seed(mix(cfg.seed, it, 1));
@@ -273,70 +313,16 @@ impl Trainer {
         };
         let mut alpha = 0.0;
         if teacher_weight > 0.0 {
-            let items = if use_aug {
-                &self.data.aug
-            } else {
-                &self.data.train
-            };
-            let (eps, a) = next_episodes(
-                items,
-                cfg,
-                &mut self.state,
-                use_aug,
-                &mut rng,
-                &mut self.orders[use_aug as usize],
-            );
+            let (out, a) = self.rollout_new_batch(use_aug, Feedback::Teacher, &mut rng)?;
             alpha = a;
-            let env = if use_aug {
-                &mut self.aug_env
-            } else {
-                &mut self.env
-            };
-            let out = rollout(
-                &self.model,
-                env,
-                eps,
-                Feedback::Teacher,
-                true,
-                &self.agent,
-                &mut rng,
-                &self.device,
-            )?;
             add(out.ml_loss, teacher_weight);
         }
 
         // (b) student forcing with sampling
         let mut entropy = 0.0;
         if !imitation_only {
-            let items = if use_aug {
-                &self.data.aug
-            } else {
-                &self.data.train
-            };
-            let (eps, a) = next_episodes(
-                items,
-                cfg,
-                &mut self.state,
-                use_aug,
-                &mut rng,
-                &mut self.orders[use_aug as usize],
-            );
+            let (out, a) = self.rollout_new_batch(use_aug, Feedback::Sample, &mut rng)?;
             alpha = a;
-            let env = if use_aug {
-                &mut self.aug_env
-            } else {
-                &mut self.env
-            };
-            let out = rollout(
-                &self.model,
-                env,
-                eps,
-                Feedback::Sample,
-                true,
-                &self.agent,
-                &mut rng,
-                &self.device,
-            )?;
             entropy = out.entropy;
             add(out.ml_loss, 1.0);
         }
