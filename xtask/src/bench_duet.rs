@@ -146,6 +146,16 @@ fn rollout_loss(
     Ok(loss)
 }
 
+fn first_param_value(model: &GlocalTextPathNavCMT) -> f32 {
+    model
+        .embeddings
+        .word_embeddings
+        .weight
+        .val()
+        .slice([0..1, 0..1])
+        .into_scalar()
+}
+
 pub fn run(a: BenchDuetArgs) -> Result<()> {
     let device = obvln_duet::device_by_name(&a.device)?.autodiff();
     let cfg = match a.preset.as_str() {
@@ -160,13 +170,21 @@ pub fn run(a: BenchDuetArgs) -> Result<()> {
         let t0 = Instant::now();
         let loss = rollout_loss(&model, &cfg, a.batch, a.steps, &device)?;
         let value: f32 = loss.clone().into_scalar();
+        let t_fwd = t0.elapsed().as_secs_f64();
         let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let t_bwd = t0.elapsed().as_secs_f64();
         model = optim.step(1e-5, model, grads);
+        // the step is lazy on some backends: read one value back so its time is counted here
+        let _ = first_param_value(&model);
         let dt = t0.elapsed().as_secs_f64();
         if i >= a.warmup {
             times.push(dt);
         }
-        eprintln!("iteration {i}: {dt:.3} s, loss {value:.4}");
+        eprintln!(
+            "iteration {i}: {dt:.3} s (forward {t_fwd:.3}, backward {:.3}, optimizer {:.3}), loss {value:.4}",
+            t_bwd - t_fwd,
+            dt - t_bwd
+        );
     }
     times.sort_by(f64::total_cmp);
     println!(

@@ -36,6 +36,10 @@ pub struct EvalArgs {
     /// Evaluate at most this many episodes per split/set (0 = config value).
     #[arg(long, default_value_t = 0)]
     pub max_episodes: usize,
+    /// Add a first row: the random-walk baseline (as many random moves as the instruction's
+    /// path has hops) on the same episodes.
+    #[arg(long)]
+    pub random_walk: bool,
 }
 
 /// One thing to evaluate: a label, its config and the weights.
@@ -133,6 +137,13 @@ pub fn run(args: EvalArgs) -> Result<()> {
         let res = eval_target(t, &args)?;
         rows.push((t.label.clone(), res));
     }
+    if args.random_walk
+        && let Some(t) = targets.first()
+    {
+        let data = train::data::load(&t.cfg, false)?;
+        let res = train::eval::evaluate_random_walk(&data, &t.cfg, t.cfg.seed)?;
+        rows.insert(0, ("random walk".to_string(), res));
+    }
     println!("{}", train::eval::format_table(&rows));
     if let Some(f) = &args.json {
         if rows.len() == 1 {
@@ -205,13 +216,24 @@ pub struct DemoArgs {
 
 pub fn run_demo(args: DemoArgs) -> Result<()> {
     let t0 = std::time::Instant::now();
-    if !args.data.join("manifest.json").is_file() {
+    let synth = obvln_synth::SynthConfig::demo(0);
+    let manifest = args.data.join("manifest.json");
+    let current = manifest
+        .is_file()
+        .then(|| obvln_io::read_json::<serde_json::Value>(&manifest).ok())
+        .flatten()
+        .and_then(|m| serde_json::from_value::<obvln_synth::SynthConfig>(m["config"].clone()).ok());
+    if current.as_ref() != Some(&synth) {
         println!(
             "== generating the synthetic world in {}",
             args.data.display()
         );
-        // dim 64 keeps the demo world small (19 MB) and fast; the tiny model projects it anyway.
-        obvln_synth::generate(&obvln_synth::SynthConfig::tiny(0), &args.data)?;
+        if manifest.is_file() {
+            // an older synthetic world (other generator settings): replace it
+            std::fs::remove_dir_all(&args.data)
+                .with_context(|| format!("removing the old world in {}", args.data.display()))?;
+        }
+        obvln_synth::generate(&synth, &args.data)?;
     }
     let mut runs = Vec::new();
     for c in &args.configs {
@@ -257,11 +279,12 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
         run: runs,
         checkpoint: None,
         config: None,
-        splits: Vec::new(),
+        splits: vec!["val_seen".into(), "val_unseen".into()],
         json: Some(args.json.clone()),
         plots: args.json.parent().map(|p| p.to_path_buf()),
         device: args.device.clone(),
         max_episodes: 0,
+        random_walk: true,
     })?;
     println!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
     Ok(())

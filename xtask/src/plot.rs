@@ -1,14 +1,30 @@
-//! Font-free PNG plots (plotters bitmap backend, no text: the project ships no font, and a
-//! system font would be a system dependency). Colours follow the order of the runs/series.
+//! PNG plots (plotters bitmap backend). Text uses the DejaVu Sans Mono font shipped in
+//! `xtask/assets` (licence next to it), so no system font is needed. Colours follow the order
+//! of the runs/series.
 
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::Once;
 
 use anyhow::{Context, Result};
 use plotters::prelude::*;
+use plotters::style::FontStyle;
 use train::SetMetrics;
 
-const COLORS: [RGBColor; 6] = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
+const COLORS: [RGBColor; 6] = [BLACK, RED, BLUE, GREEN, MAGENTA, CYAN];
+const FONT: &str = "sans-serif";
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // the bytes are a valid TrueType font (checked by the test below)
+        let _ = plotters::style::register_font(
+            FONT,
+            FontStyle::Normal,
+            include_bytes!("../assets/DejaVuSansMono.ttf"),
+        );
+    });
+}
 
 fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
     move |e| anyhow::anyhow!("{}: {e}", path.display())
@@ -17,30 +33,34 @@ fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
 /// SR (val_unseen, else the first split) against the number of blocked edges 0..3, one line per
 /// run (the paper's zero-shot figure). x: 0 = R2R, 1..3 = Block-x; y: 0..100 %.
 pub fn sr_vs_blocks(path: &Path, rows: &[(String, BTreeMap<String, SetMetrics>)]) -> Result<()> {
-    let root = BitMapBackend::new(path, (640, 480)).into_drawing_area();
+    register_font();
+    let root = BitMapBackend::new(path, (720, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(err(path))?;
+    let split = rows
+        .iter()
+        .find_map(|(_, r)| crate::eval::main_split(r))
+        .unwrap_or_default();
     let mut chart = ChartBuilder::on(&root)
-        .margin(30)
+        .margin(20)
+        .caption(format!("SR vs blocked edges ({split})"), (FONT, 22))
+        .x_label_area_size(45)
+        .y_label_area_size(55)
         .build_cartesian_2d(-0.2f64..3.2f64, 0f64..100f64)
         .map_err(err(path))?;
-    // light grid every 10 % and one vertical line per block count (no text)
-    for y in (0..=10).map(|k| k as f64 * 10.0) {
-        chart
-            .draw_series(LineSeries::new(
-                [(-0.2, y), (3.2, y)],
-                RGBColor(220, 220, 220),
-            ))
-            .map_err(err(path))?;
-    }
-    for x in 0..=3 {
-        chart
-            .draw_series(LineSeries::new(
-                [(x as f64, 0.0), (x as f64, 100.0)],
-                RGBColor(200, 200, 200),
-            ))
-            .map_err(err(path))?;
-    }
-    for (r, (_, res)) in rows.iter().enumerate() {
+    chart
+        .configure_mesh()
+        .x_labels(4)
+        .x_label_formatter(&|x| match x.round() as i64 {
+            0 => "R2R".into(),
+            k @ 1..=3 => format!("Block-{k}"),
+            _ => String::new(),
+        })
+        .x_desc("blocked edges per episode")
+        .y_desc("SR (%)")
+        .label_style((FONT, 15))
+        .draw()
+        .map_err(err(path))?;
+    for (r, (label, res)) in rows.iter().enumerate() {
         let Some(split) = crate::eval::main_split(res) else {
             continue;
         };
@@ -52,11 +72,20 @@ pub fn sr_vs_blocks(path: &Path, rows: &[(String, BTreeMap<String, SetMetrics>)]
         let c = COLORS[r % COLORS.len()];
         chart
             .draw_series(LineSeries::new(pts.clone(), c.stroke_width(3)))
-            .map_err(err(path))?;
+            .map_err(err(path))?
+            .label(label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
         chart
             .draw_series(pts.iter().map(|&p| Circle::new(p, 5, c.filled())))
             .map_err(err(path))?;
     }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font((FONT, 15))
+        .draw()
+        .map_err(err(path))?;
     root.present().map_err(err(path))?;
     Ok(())
 }
@@ -64,6 +93,7 @@ pub fn sr_vs_blocks(path: &Path, rows: &[(String, BTreeMap<String, SetMetrics>)]
 /// Training curves from `metrics.jsonl`: top panel the training loss per logged iteration,
 /// bottom panel the eval SR of every `split/set` (0..100 %), x = iteration.
 pub fn training_curves(path: &Path, metrics: &Path) -> Result<()> {
+    register_font();
     let text =
         std::fs::read_to_string(metrics).with_context(|| format!("{}", metrics.display()))?;
     let mut loss = Vec::new();
@@ -92,31 +122,111 @@ pub fn training_curves(path: &Path, metrics: &Path) -> Result<()> {
         .map(|p| p.0)
         .fold(1.0, f64::max);
     let max_loss = loss.iter().map(|p| p.1).fold(1e-6, f64::max);
-    let root = BitMapBackend::new(path, (800, 800)).into_drawing_area();
+    let name = metrics
+        .parent()
+        .and_then(|p| p.file_name())
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let root = BitMapBackend::new(path, (800, 860)).into_drawing_area();
     root.fill(&WHITE).map_err(err(path))?;
-    let (top, bottom) = root.split_vertically(400);
+    let (top, bottom) = root.split_vertically(420);
     let mut c1 = ChartBuilder::on(&top)
-        .margin(25)
+        .margin(20)
+        .caption(format!("{name}: training loss"), (FONT, 20))
+        .x_label_area_size(40)
+        .y_label_area_size(55)
         .build_cartesian_2d(0f64..max_it, 0f64..max_loss * 1.05)
+        .map_err(err(path))?;
+    c1.configure_mesh()
+        .x_desc("iteration")
+        .y_desc("loss")
+        .label_style((FONT, 14))
+        .draw()
         .map_err(err(path))?;
     c1.draw_series(LineSeries::new(loss, BLACK.stroke_width(2)))
         .map_err(err(path))?;
     let mut c2 = ChartBuilder::on(&bottom)
-        .margin(25)
+        .margin(20)
+        .caption(format!("{name}: eval SR"), (FONT, 20))
+        .x_label_area_size(40)
+        .y_label_area_size(55)
         .build_cartesian_2d(0f64..max_it, 0f64..100f64)
         .map_err(err(path))?;
-    for y in (0..=10).map(|k| k as f64 * 10.0) {
-        c2.draw_series(LineSeries::new(
-            [(0.0, y), (max_it, y)],
-            RGBColor(220, 220, 220),
-        ))
+    c2.configure_mesh()
+        .x_desc("iteration")
+        .y_desc("SR (%)")
+        .label_style((FONT, 14))
+        .draw()
         .map_err(err(path))?;
-    }
-    for (i, (_, pts)) in sr.into_iter().enumerate() {
+    let has_sr = !sr.is_empty();
+    for (i, (label, pts)) in sr.into_iter().enumerate() {
         let c = COLORS[i % COLORS.len()];
         c2.draw_series(LineSeries::new(pts, c.stroke_width(2)))
+            .map_err(err(path))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    if has_sr {
+        c2.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font((FONT, 13))
+            .draw()
             .map_err(err(path))?;
     }
     root.present().map_err(err(path))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_font_is_valid() {
+        assert!(
+            plotters::style::register_font(
+                "test-font",
+                FontStyle::Normal,
+                include_bytes!("../assets/DejaVuSansMono.ttf"),
+            )
+            .is_ok()
+        );
+    }
+
+    #[test]
+    fn plots_are_written_as_png() {
+        let dir = tempfile::tempdir().unwrap();
+        let m = dir.path().join("run").join("metrics.jsonl");
+        std::fs::create_dir_all(m.parent().unwrap()).unwrap();
+        std::fs::write(
+            &m,
+            "{\"iter\":10,\"loss\":3.0}\n{\"iter\":20,\"loss\":2.0}\n\
+             {\"iter\":20,\"eval\":{\"val_unseen/r2r\":{\"SR\":40.0}}}\n",
+        )
+        .unwrap();
+        let png = dir.path().join("curves.png");
+        training_curves(&png, &m).unwrap();
+        let mut res = BTreeMap::new();
+        for (k, sr) in [("val_unseen/r2r", 40.0), ("val_unseen/block1", 20.0)] {
+            res.insert(
+                k.to_string(),
+                SetMetrics {
+                    tl: 1.0,
+                    ne: 1.0,
+                    sr,
+                    spl: sr,
+                    osr: sr,
+                    ndtw: sr,
+                    episodes: 1,
+                },
+            );
+        }
+        let png2 = dir.path().join("sr.png");
+        sr_vs_blocks(&png2, &[("a".to_string(), res)]).unwrap();
+        for p in [&png, &png2] {
+            let bytes = std::fs::read(p).unwrap();
+            assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", p.display());
+        }
+    }
 }

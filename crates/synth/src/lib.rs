@@ -76,6 +76,21 @@ impl SynthConfig {
         }
     }
 
+    /// The world of `cargo xtask demo`: 24 buildings (4 held out), dim 64, about 380 train paths
+    /// and 150 val_unseen instructions, so that the demo's numbers are not a handful of episodes.
+    pub fn demo(seed: u64) -> Self {
+        SynthConfig {
+            seed,
+            buildings: 24,
+            val_unseen_buildings: 4,
+            paths_per_building: 20,
+            val_seen_paths_per_building: 3,
+            val_unseen_paths_per_building: 12,
+            dim: 64,
+            ..SynthConfig::default()
+        }
+    }
+
     fn validate(&self) -> Result<(), SynthError> {
         let bad = |problem: String| Err(SynthError::Config { problem });
         if self.buildings == 0 {

@@ -95,6 +95,64 @@ pub fn run_episodes(
     Ok(out)
 }
 
+/// The random-walk baseline of one list of episodes: from the start, as many uniformly random
+/// moves to a visible (not blocked) candidate as the instruction's path has hops, then stop.
+/// Seeded per episode, so the numbers do not depend on the batch layout. Returns, per episode,
+/// its id, the trajectory and its metrics.
+pub fn random_walk_episodes(
+    data: &Data,
+    cfg: &Config,
+    episodes: &[obvln_env::Episode],
+    seed: u64,
+) -> Result<Vec<(String, Vec<String>, EpisodeMetrics)>> {
+    use rand::Rng;
+    let mut env = NavEnv::new(
+        data.world.clone(),
+        data.features.clone(),
+        data.inpaint.clone(),
+        crate::env_config(cfg, false),
+    );
+    let mut out = Vec::with_capacity(episodes.len());
+    for (k, ep) in episodes.iter().enumerate() {
+        env.reset(vec![ep.clone()])?;
+        let mut rng = ChaCha8Rng::seed_from_u64(crate::mix(seed, k as u64, 3));
+        for _ in 1..ep.r2r_path.len().max(1) {
+            let obs = env.observation(0)?;
+            if obs.candidates.is_empty() {
+                break;
+            }
+            let c = &obs.candidates[rng.random_range(0..obs.candidates.len())];
+            env.move_along(0, std::slice::from_ref(&c.viewpoint))?;
+        }
+        let traj = env.trajectory(0)?;
+        let d = |a: &String, b: &String| env.distance(0, a, b).unwrap_or(f64::INFINITY);
+        let m = obvln_metrics::episode_metrics(&traj, &ep.gt_path, &d)
+            .map_err(|e| anyhow::anyhow!("episode {}: {e}", ep.instr_id))?;
+        out.push((ep.instr_id.clone(), traj, m));
+    }
+    Ok(out)
+}
+
+/// The random-walk baseline per `"<split>/<set>"`, on the same episodes as [`evaluate`].
+pub fn evaluate_random_walk(
+    data: &Data,
+    cfg: &Config,
+    seed: u64,
+) -> Result<BTreeMap<String, SetMetrics>> {
+    let mut res = BTreeMap::new();
+    for (split, sets) in &data.eval {
+        for (set, eps) in sets {
+            if eps.is_empty() {
+                continue;
+            }
+            let per = random_walk_episodes(data, cfg, eps, seed)?;
+            let agg = Aggregate::from_episodes(per.iter().map(|(_, _, m)| m))?;
+            res.insert(format!("{split}/{set}"), SetMetrics::from(agg));
+        }
+    }
+    Ok(res)
+}
+
 /// Metrics per `"<split>/<set>"` (sets `r2r`, `block1`, …).
 pub fn evaluate(
     model: &GlocalTextPathNavCMT,

@@ -136,7 +136,7 @@ pub fn build_model(
     Ok(stable_param_ids(model))
 }
 
-fn mix(seed: u64, a: u64, b: u64) -> u64 {
+pub(crate) fn mix(seed: u64, a: u64, b: u64) -> u64 {
     let mut x = seed ^ a.wrapping_mul(0x9E3779B97F4A7C15) ^ b.wrapping_mul(0xC2B2AE3D27D4EB4F);
     x ^= x >> 31;
     x.wrapping_mul(0xBF58476D1CE4E5B9)

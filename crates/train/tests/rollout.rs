@@ -127,3 +127,35 @@ fn rollout_teacher_follows_path_and_all_trajectories_are_walks() {
         }
     }
 }
+
+#[test]
+fn random_walk_baseline_walks_the_obstructed_graph_for_the_path_hop_count() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (cfg, data) = setup(tmp.path(), "vanilla", "reference");
+    let eps: Vec<obvln_env::Episode> = data
+        .eval
+        .values()
+        .flat_map(|sets| sets.values().flatten().cloned())
+        .collect();
+    assert!(
+        eps.iter().any(|e| !e.blocked.is_empty()),
+        "no obstructed episode"
+    );
+    let a = train::eval::random_walk_episodes(&data, &cfg, &eps, 7).unwrap();
+    assert_eq!(a.len(), eps.len());
+    for (ep, (id, traj, m)) in eps.iter().zip(&a) {
+        assert_eq!(id, &ep.instr_id);
+        assert_eq!(traj[0], ep.path[0]);
+        assert_eq!(traj.len(), ep.r2r_path.len(), "{id}: one move per path hop");
+        assert!(is_walk(&data, ep, traj), "{id}: not a walk: {traj:?}");
+        assert!(
+            m.trajectory_lengths > 0.0 && m.nav_error.is_finite(),
+            "{id}: {m:?}"
+        );
+    }
+    // seeded: the same seed gives the same walks, another seed other walks
+    let b = train::eval::random_walk_episodes(&data, &cfg, &eps, 7).unwrap();
+    assert!(a.iter().zip(&b).all(|(x, y)| x.1 == y.1));
+    let c = train::eval::random_walk_episodes(&data, &cfg, &eps, 8).unwrap();
+    assert!(a.iter().zip(&c).any(|(x, y)| x.1 != y.1));
+}
