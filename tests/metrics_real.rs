@@ -3,11 +3,17 @@
 //! val_unseen paths that are not shortest paths and obstructed (R2R-UNO) cases.
 //! Fixture: crates/metrics/tests/fixtures/reference_metrics.json (see its README).
 
-use std::path::PathBuf;
-
 use obvln_graph::ScanGraph;
 use obvln_metrics::{Aggregate, EpisodeMetrics, episode_metrics, episode_metrics_segments};
 use serde::Deserialize;
+
+/// This package's directory, read at run time (cargo sets it for tests): a test binary reused
+/// from a shared target dir built in another checkout must still read this checkout's fixtures.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+}
 
 #[derive(Deserialize)]
 struct Case {
@@ -22,8 +28,7 @@ struct Case {
 }
 
 fn cases() -> Vec<Case> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../crates/metrics/tests/fixtures/reference_metrics.json");
+    let p = manifest_dir().join("../crates/metrics/tests/fixtures/reference_metrics.json");
     obvln_io::read_json(&p).unwrap()
 }
 

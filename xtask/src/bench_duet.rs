@@ -70,6 +70,7 @@ fn rollout_loss(
         txt_ids,
         txt_masks: txt_masks.clone(),
     });
+    let text_context = model.text_context(txt_embeds.clone());
     let mut visited: Vec<Tensor<2>> = Vec::new();
     let mut loss = Tensor::<1>::zeros([1], device);
     for t in 0..steps {
@@ -123,6 +124,7 @@ fn rollout_loss(
         let out = model.navigation(NavigationInput {
             txt_embeds: txt_embeds.clone(),
             txt_masks: txt_masks.clone(),
+            text_context: Some(text_context.clone()),
             gmap_img_embeds: gmap_img,
             gmap_step_ids: int2(step_ids, [b, lg], device),
             gmap_pos_fts: rand3([b, lg, 7], device),

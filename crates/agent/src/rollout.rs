@@ -250,6 +250,8 @@ pub fn rollout<R: Rng>(
         txt_ids: int2(ids, [b, lt], device),
         txt_masks: txt_masks.clone(),
     });
+    // the text's cross-attention keys/values, once per rollout
+    let text_context = model.text_context(txt_embeds.clone());
 
     let mut ended = vec![false; b];
     let mut ml_loss: Option<Tensor<1>> = None;
@@ -450,6 +452,7 @@ pub fn rollout<R: Rng>(
         let nav = model.navigation(NavigationInput {
             txt_embeds: txt_embeds.clone(),
             txt_masks: txt_masks.clone(),
+            text_context: Some(text_context.clone()),
             gmap_img_embeds: Tensor::stack(img_rows, 0),
             gmap_step_ids: int2(step_ids, [b, lg], device),
             gmap_pos_fts: tensor3(pos_fts, [b, lg, 7], device),
@@ -588,14 +591,14 @@ pub fn rollout<R: Rng>(
             }
         }
         for i in 0..b {
-            if !ended[i] && just_ended[i] {
-                if let Some(stop_node) = gmaps[i].best_stop_node().map(str::to_string)
-                    && stop_node != obs[i].viewpoint
-                {
-                    let p = gmaps[i].graph.path(&obs[i].viewpoint, &stop_node);
-                    env.record(i, &p)?;
-                    paths[i].push(p);
-                }
+            if !ended[i]
+                && just_ended[i]
+                && let Some(stop_node) = gmaps[i].best_stop_node().map(str::to_string)
+                && stop_node != obs[i].viewpoint
+            {
+                let p = gmaps[i].graph.path(&obs[i].viewpoint, &stop_node);
+                env.record(i, &p)?;
+                paths[i].push(p);
             }
         }
 

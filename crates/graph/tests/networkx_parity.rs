@@ -5,10 +5,16 @@
 use obvln_graph::{AdjOrder, BlockedEdges, ScanGraph};
 use serde_json::Value;
 
+/// This package's directory, read at run time (cargo sets it for tests): a test binary reused
+/// from a shared target dir built in another checkout must still read this checkout's fixtures.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+}
+
 fn fixture(name: &str) -> Value {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name);
+    let p = manifest_dir().join("tests/fixtures").join(name);
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 

@@ -418,7 +418,7 @@ impl Config {
         if self.agent.max_action_len == 0 {
             return bad("agent.max_action_len", "must be ≥ 1".into());
         }
-        if !(self.agent.theta >= 0.0) {
+        if self.agent.theta.is_nan() || self.agent.theta < 0.0 {
             return bad("agent.theta", format!("{} must be ≥ 0", self.agent.theta));
         }
         if self.train.batch_size == 0 {
@@ -439,13 +439,13 @@ impl Config {
                 ),
             );
         }
-        if !(self.train.ml_weight >= 0.0) {
+        if self.train.ml_weight.is_nan() || self.train.ml_weight < 0.0 {
             return bad("train.ml_weight", "must be ≥ 0".into());
         }
-        if !(self.optim.lr > 0.0) {
+        if self.optim.lr.is_nan() || self.optim.lr <= 0.0 {
             return bad("optim.lr", format!("{} must be > 0", self.optim.lr));
         }
-        if !(self.optim.weight_decay >= 0.0) {
+        if self.optim.weight_decay.is_nan() || self.optim.weight_decay < 0.0 {
             return bad("optim.weight_decay", "must be ≥ 0".into());
         }
         for (k, v) in [
@@ -456,7 +456,7 @@ impl Config {
                 return bad(k, format!("{v} not in [0, 1)"));
             }
         }
-        if !(self.optim.clip_norm > 0.0) {
+        if self.optim.clip_norm.is_nan() || self.optim.clip_norm <= 0.0 {
             return bad("optim.clip_norm", "must be > 0".into());
         }
         if self.data.max_instr_len < 2 {
@@ -479,7 +479,7 @@ impl Config {
                 if !(0.0..=1.0).contains(&alpha_max) {
                     return bad("sampling.alpha_max", format!("{alpha_max} not in [0, 1]"));
                 }
-                if !(c > 0.0) {
+                if c.is_nan() || c <= 0.0 {
                     return bad("sampling.c", format!("{c} must be > 0"));
                 }
             }
@@ -516,6 +516,14 @@ impl Config {
 
 #[cfg(test)]
 mod tests {
+
+    /// This package's directory, read at run time (cargo sets it for tests): a test binary reused
+    /// from a shared target dir built in another checkout must still read this checkout's fixtures.
+    fn manifest_dir() -> std::path::PathBuf {
+        std::env::var_os("CARGO_MANIFEST_DIR")
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+    }
     use super::*;
 
     const MIN: &str = "name = \"t\"\n[data]\nroot = \"data/synthetic\"\n";
@@ -589,7 +597,7 @@ mod tests {
 
     #[test]
     fn shipped_configs_parse() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let dir = manifest_dir().join("../../configs");
         for f in [
             "demo.toml",
             "duet_basic.toml",

@@ -568,10 +568,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
         let it = tr.state.step;
         let s = tr
             .train_iteration(opts.inject_nan_at == Some(it))
-            .map_err(|e| {
-                pb.abandon();
-                e
-            })?;
+            .inspect_err(|_| pb.abandon())?;
         loss_sum += s.loss;
         n_loss += 1;
         pb.set_message(format!("loss {:.3} α {:.2}", s.loss, s.alpha));

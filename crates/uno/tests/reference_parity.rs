@@ -10,10 +10,16 @@ use obvln_uno::{
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 
+/// This package's directory, read at run time (cargo sets it for tests): a test binary reused
+/// from a shared target dir built in another checkout must still read this checkout's fixtures.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+}
+
 fn fixture(name: &str) -> Value {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name);
+    let p = manifest_dir().join("tests/fixtures").join(name);
     serde_json::from_str(
         &std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())),
     )

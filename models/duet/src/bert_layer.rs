@@ -10,6 +10,13 @@ use burn::tensor::{Device, Tensor};
 use crate::DuetConfig;
 use crate::init;
 
+/// Keys and values of one attention layer, split into heads (`[B, H, L, D/H]`).
+#[derive(Clone, Debug)]
+pub struct KeyValue {
+    pub key: Tensor<4>,
+    pub value: Tensor<4>,
+}
+
 /// Multi-head attention with separate q/k/v linears (`BertSelfAttention`, `BertOutAttention`).
 #[derive(Module, Debug)]
 pub struct BertSelfAttention {
@@ -40,11 +47,23 @@ impl BertSelfAttention {
 
     /// Queries from `x`, keys/values from `ctx`; `mask` is additive, broadcast to `[B, H, Lq, Lk]`.
     pub fn forward(&self, x: Tensor<3>, ctx: Tensor<3>, mask: Option<Tensor<4>>) -> Tensor<3> {
+        self.attend(x, self.context(ctx), mask)
+    }
+
+    /// Keys and values of `ctx`, split into heads: `[B, H, Lk, D/H]` each.
+    pub fn context(&self, ctx: Tensor<3>) -> KeyValue {
+        KeyValue {
+            key: self.heads(self.key.forward(ctx.clone())),
+            value: self.heads(self.value.forward(ctx)),
+        }
+    }
+
+    /// Attention of queries from `x` over precomputed keys/values.
+    pub fn attend(&self, x: Tensor<3>, kv: KeyValue, mask: Option<Tensor<4>>) -> Tensor<3> {
         let [b, lq, d] = x.dims();
         let hd = d / self.num_heads;
         let q = self.heads(self.query.forward(x));
-        let k = self.heads(self.key.forward(ctx.clone()));
-        let v = self.heads(self.value.forward(ctx));
+        let (k, v) = (kv.key, kv.value);
         let mut scores = q.matmul(k.swap_dims(2, 3)).div_scalar((hd as f64).sqrt());
         if let Some(m) = mask {
             scores = scores + m;

@@ -95,7 +95,9 @@ impl DuetConfig {
 
     /// Checks sizes that the forward pass relies on.
     pub fn validate(&self) -> Result<(), DuetError> {
-        if self.num_attention_heads == 0 || self.hidden_size % self.num_attention_heads != 0 {
+        if self.num_attention_heads == 0
+            || !self.hidden_size.is_multiple_of(self.num_attention_heads)
+        {
             return Err(DuetError::Config(format!(
                 "hidden_size {} is not a multiple of num_attention_heads {}",
                 self.hidden_size, self.num_attention_heads

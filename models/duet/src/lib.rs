@@ -20,10 +20,11 @@ pub mod weights;
 
 use std::path::{Path, PathBuf};
 
+pub use bert_layer::KeyValue;
 pub use config::DuetConfig;
 pub use model::{
     FusePlan, GlocalTextPathNavCMT, LanguageInput, NavigationInput, NavigationOutput,
-    PanoramaInput, PanoramaOutput,
+    PanoramaInput, PanoramaOutput, TextContext,
 };
 pub use weights::LoadReport;
 

@@ -5,7 +5,7 @@ use burn::tensor::{Device, Tensor};
 
 use crate::DuetConfig;
 use crate::bert_layer::{
-    BertAttention, BertIntermediate, BertOutput, BertSelfAttention, BertSelfOutput,
+    BertAttention, BertIntermediate, BertOutput, BertSelfAttention, BertSelfOutput, KeyValue,
 };
 
 /// Cross-attention (queries visual, keys/values text) + output block.
@@ -23,8 +23,9 @@ impl BertXAttention {
         }
     }
 
-    pub fn forward(&self, x: Tensor<3>, ctx: Tensor<3>, ctx_mask: Tensor<4>) -> Tensor<3> {
-        let o = self.att.forward(x.clone(), ctx, Some(ctx_mask));
+    /// `ctx` = the text's keys/values for this layer ([`BertSelfAttention::context`]).
+    pub fn forward(&self, x: Tensor<3>, ctx: KeyValue, ctx_mask: Tensor<4>) -> Tensor<3> {
+        let o = self.att.attend(x.clone(), ctx, Some(ctx_mask));
         self.output.forward(o, x)
     }
 }
@@ -48,10 +49,11 @@ impl GraphLXRTXLayer {
         }
     }
 
-    /// `visn_mask` already includes the graph sprels where used.
+    /// `visn_mask` already includes the graph sprels where used; `lang` = the text's keys/values
+    /// for this layer.
     pub fn forward(
         &self,
-        lang: Tensor<3>,
+        lang: KeyValue,
         lang_mask: Tensor<4>,
         visn: Tensor<3>,
         visn_mask: Tensor<4>,
@@ -78,10 +80,21 @@ impl CrossmodalEncoder {
         }
     }
 
-    /// Masks are the extended additive masks; `graph_sprels` `[B, 1, L, L]` is added to the visual mask.
+    /// The text's keys/values for every layer. The text stream is not updated by these layers
+    /// (fine-tune form), so they depend on `txt_embeds` only: a rollout computes them once per
+    /// episode instead of once per step; values and gradients are the same as recomputing.
+    pub fn text_context(&self, txt_embeds: Tensor<3>) -> Vec<KeyValue> {
+        self.x_layers
+            .iter()
+            .map(|l| l.visual_attention.att.context(txt_embeds.clone()))
+            .collect()
+    }
+
+    /// Masks are the extended additive masks; `graph_sprels` `[B, 1, L, L]` is added to the visual
+    /// mask; `text` = [`Self::text_context`] of the text embeddings.
     pub fn forward(
         &self,
-        txt_embeds: Tensor<3>,
+        text: &[KeyValue],
         ext_txt_masks: Tensor<4>,
         mut img_embeds: Tensor<3>,
         ext_img_masks: Tensor<4>,
@@ -91,9 +104,9 @@ impl CrossmodalEncoder {
             Some(s) => ext_img_masks + s,
             None => ext_img_masks,
         };
-        for l in &self.x_layers {
+        for (l, kv) in self.x_layers.iter().zip(text) {
             img_embeds = l.forward(
-                txt_embeds.clone(),
+                kv.clone(),
                 ext_txt_masks.clone(),
                 img_embeds,
                 visn_mask.clone(),

@@ -7,7 +7,7 @@ use burn::nn::Dropout;
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 
-use crate::bert_layer::LanguageEncoder;
+use crate::bert_layer::{KeyValue, LanguageEncoder};
 use crate::embeddings::BertEmbeddings;
 use crate::global_encoder::GlobalMapEncoder;
 use crate::heads::ClsPrediction;
@@ -47,11 +47,21 @@ pub struct PanoramaOutput {
     pub pano_masks: Tensor<2, Bool>,
 }
 
+/// Text keys/values of the cross-attention layers (global and local encoder), one per layer.
+#[derive(Clone, Debug)]
+pub struct TextContext {
+    pub global: Vec<KeyValue>,
+    pub local: Vec<KeyValue>,
+}
+
 /// Mode `navigation` input (one step), as built by the agent (spec §4.5).
 #[derive(Debug, Clone)]
 pub struct NavigationInput {
     pub txt_embeds: Tensor<3>,
     pub txt_masks: Tensor<2, Bool>,
+    /// [`GlocalTextPathNavCMT::text_context`] of `txt_embeds`, computed once per rollout; `None`
+    /// computes it here.
+    pub text_context: Option<TextContext>,
     /// `[B, Lg, D]` (row 0 = stop = zeros).
     pub gmap_img_embeds: Tensor<3>,
     /// `[B, Lg]`.
@@ -159,6 +169,15 @@ impl GlocalTextPathNavCMT {
         })
     }
 
+    /// The text's keys/values for every cross-attention layer of both encoders (they depend on
+    /// `txt_embeds` only, which is fixed for an episode).
+    pub fn text_context(&self, txt_embeds: Tensor<3>) -> TextContext {
+        TextContext {
+            global: self.global_encoder.encoder.text_context(txt_embeds.clone()),
+            local: self.local_encoder.encoder.text_context(txt_embeds),
+        }
+    }
+
     /// Mode `navigation` (`forward_navigation_per_step`).
     pub fn navigation(&self, input: NavigationInput) -> Result<NavigationOutput, DuetError> {
         let [b, lg, d] = input.gmap_img_embeds.dims();
@@ -172,6 +191,10 @@ impl GlocalTextPathNavCMT {
         }
         let device = input.gmap_img_embeds.device();
         let ext_txt = init::extend_neg_masks(input.txt_masks);
+        let text = match input.text_context {
+            Some(t) => t,
+            None => self.text_context(input.txt_embeds),
+        };
 
         // global branch
         let ge = &self.global_encoder;
@@ -180,7 +203,7 @@ impl GlocalTextPathNavCMT {
             + ge.gmap_pos_embeddings.forward(input.gmap_pos_fts);
         let sprels = ge.sprels(input.gmap_pair_dists);
         let gmap_embeds = ge.encoder.forward(
-            input.txt_embeds.clone(),
+            &text.global,
             ext_txt.clone(),
             g0,
             init::extend_neg_masks(input.gmap_masks.clone()),
@@ -191,7 +214,7 @@ impl GlocalTextPathNavCMT {
         let le = &self.local_encoder;
         let v0 = input.vp_img_embeds + le.vp_pos_embeddings.forward(input.vp_pos_fts);
         let vp_embeds = le.encoder.forward(
-            input.txt_embeds,
+            &text.local,
             ext_txt,
             v0,
             init::extend_neg_masks(input.vp_masks),
@@ -295,10 +318,10 @@ impl FusePlan {
             bw_rows.push(bw_row);
             add_idx[i * lg] = 0;
             for (j, v) in gv.iter().enumerate().take(lg).skip(1) {
-                if let Some(v) = v {
-                    if !visited_nodes.contains(v) {
-                        add_idx[i * lg + j] = tmp.get(v).copied().unwrap_or(bw);
-                    }
+                if let Some(v) = v
+                    && !visited_nodes.contains(v)
+                {
+                    add_idx[i * lg + j] = tmp.get(v).copied().unwrap_or(bw);
                 }
             }
         }

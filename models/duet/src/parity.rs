@@ -11,6 +11,9 @@ use crate::{
     DuetConfig, DuetError, GlocalTextPathNavCMT, LanguageInput, NavigationInput, PanoramaInput,
 };
 
+/// Output name → (shape, row-major f32 values).
+pub type NamedOutputs = BTreeMap<String, (Vec<usize>, Vec<f32>)>;
+
 /// Names of the seven outputs, in file order.
 pub const OUTPUT_NAMES: [&str; 7] = [
     "txt_embeds",
@@ -95,9 +98,7 @@ pub fn read_safetensors(path: &Path) -> Result<BTreeMap<String, HostTensor>, Due
 }
 
 /// Serialises f32 tensors (name → (shape, values)) as safetensors.
-pub fn safetensors_bytes(
-    tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>,
-) -> Result<Vec<u8>, DuetError> {
+pub fn safetensors_bytes(tensors: &NamedOutputs) -> Result<Vec<u8>, DuetError> {
     let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
         .iter()
         .map(|(k, (s, v))| {
@@ -225,7 +226,7 @@ pub fn run_chain(
     file: &Path,
     inputs: &BTreeMap<String, HostTensor>,
     device: &Device,
-) -> Result<BTreeMap<String, (Vec<usize>, Vec<f32>)>, DuetError> {
+) -> Result<NamedOutputs, DuetError> {
     let inp = Inputs { file, map: inputs };
     let txt_masks = inp.bool2("txt_masks", device)?;
     let txt_embeds = model.language(LanguageInput {
@@ -256,6 +257,7 @@ pub fn run_chain(
     let nav = model.navigation(NavigationInput {
         txt_embeds: txt_embeds.clone(),
         txt_masks,
+        text_context: None,
         gmap_img_embeds: inp.float("gmap_img_embeds", device)?,
         gmap_step_ids: inp.int2("gmap_step_ids", device)?,
         gmap_pos_fts: inp.float("gmap_pos_fts", device)?,
@@ -345,13 +347,7 @@ pub fn compare(name: &str, ours: &(Vec<usize>, Vec<f32>), reference: &HostTensor
 pub fn run_fixture(
     dir: &Path,
     device: &Device,
-) -> Result<
-    (
-        GlocalTextPathNavCMT,
-        BTreeMap<String, (Vec<usize>, Vec<f32>)>,
-    ),
-    DuetError,
-> {
+) -> Result<(GlocalTextPathNavCMT, NamedOutputs), DuetError> {
     let config = DuetConfig::from_json_file(&dir.join("config.json"))?;
     let (model, report) = config.init_official(&dir.join("weights.safetensors"), device)?;
     if !report.missing.is_empty() {
@@ -370,7 +366,7 @@ pub fn run_fixture(
 
 /// Compares outputs to a reference file (all seven names must be present there).
 pub fn compare_all(
-    ours: &BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    ours: &NamedOutputs,
     reference_path: &Path,
 ) -> Result<Vec<OutputError>, DuetError> {
     let reference = read_safetensors(reference_path)?;

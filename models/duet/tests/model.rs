@@ -215,46 +215,48 @@ fn navigation_masks_logits_as_the_reference() {
         let bools = |v: &[bool], s: [usize; 2]| {
             Tensor::<2, Bool>::from_data(TensorData::new(v.to_vec(), s), &device)
         };
-        let out = model
+        let inp = NavigationInput {
+            txt_embeds,
+            txt_masks,
+            text_context: None,
+            gmap_img_embeds: Tensor::random(
+                [b, lg, d],
+                burn::tensor::Distribution::Default,
+                &device,
+            ),
+            gmap_step_ids: Tensor::from_data(
+                TensorData::new(vec![0i64, 1, 0, 0, 0, 0, 1, 0, 0, 0], [b, lg]),
+                &device,
+            ),
+            gmap_pos_fts: Tensor::random([b, lg, 7], burn::tensor::Distribution::Default, &device),
+            gmap_masks: bools(&gmask, [b, lg]),
+            gmap_pair_dists: Tensor::random(
+                [b, lg, lg],
+                burn::tensor::Distribution::Default,
+                &device,
+            ),
+            gmap_visited_masks: bools(&visited, [b, lg]),
+            gmap_vpids: vec![
+                vec![None, Some(0), Some(1), Some(2), Some(3)],
+                vec![None, Some(0), Some(1)],
+            ],
+            vp_img_embeds,
+            vp_pos_fts: Tensor::random([b, lv, 14], burn::tensor::Distribution::Default, &device),
+            vp_masks: bools(&vmask, [b, lv]),
+            vp_nav_masks: bools(&nav_mask, [b, lv]),
+            vp_cand_vpids: vec![vec![None, Some(1), Some(2)], vec![None, Some(1)]],
+        };
+        let out = model.navigation(inp.clone()).unwrap();
+        // text keys/values computed once (as a rollout does) give exactly the same logits
+        let cached = model
             .navigation(NavigationInput {
-                txt_embeds,
-                txt_masks,
-                gmap_img_embeds: Tensor::random(
-                    [b, lg, d],
-                    burn::tensor::Distribution::Default,
-                    &device,
-                ),
-                gmap_step_ids: Tensor::from_data(
-                    TensorData::new(vec![0i64, 1, 0, 0, 0, 0, 1, 0, 0, 0], [b, lg]),
-                    &device,
-                ),
-                gmap_pos_fts: Tensor::random(
-                    [b, lg, 7],
-                    burn::tensor::Distribution::Default,
-                    &device,
-                ),
-                gmap_masks: bools(&gmask, [b, lg]),
-                gmap_pair_dists: Tensor::random(
-                    [b, lg, lg],
-                    burn::tensor::Distribution::Default,
-                    &device,
-                ),
-                gmap_visited_masks: bools(&visited, [b, lg]),
-                gmap_vpids: vec![
-                    vec![None, Some(0), Some(1), Some(2), Some(3)],
-                    vec![None, Some(0), Some(1)],
-                ],
-                vp_img_embeds,
-                vp_pos_fts: Tensor::random(
-                    [b, lv, 14],
-                    burn::tensor::Distribution::Default,
-                    &device,
-                ),
-                vp_masks: bools(&vmask, [b, lv]),
-                vp_nav_masks: bools(&nav_mask, [b, lv]),
-                vp_cand_vpids: vec![vec![None, Some(1), Some(2)], vec![None, Some(1)]],
+                text_context: Some(model.text_context(inp.txt_embeds.clone())),
+                ..inp
             })
             .unwrap();
+        let a: Vec<f32> = out.fused_logits.clone().into_data().iter::<f32>().collect();
+        let b2: Vec<f32> = cached.fused_logits.into_data().iter::<f32>().collect();
+        assert_eq!(a, b2, "{name}: cached text context");
         let g: Vec<f32> = out.global_logits.into_data().iter::<f32>().collect();
         for (i, v) in g.iter().enumerate() {
             assert_eq!(

@@ -1,15 +1,23 @@
 //! Parity with the official PyTorch model on the fixtures in tests/fixtures/<case>/ (made by the
 //! reference implementation), on every available backend.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use obvln_duet::parity::{OUTPUT_NAMES, compare_all, run_fixture};
 use obvln_duet::test_devices;
 
+/// This package's directory, read at run time (cargo sets it for tests): a test binary reused
+/// from a shared target dir built in another checkout must still read this checkout's fixtures.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+}
+
 const TOL: f64 = 1e-4;
 
 fn fixture_dirs() -> Vec<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let root = manifest_dir().join("tests/fixtures");
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(&root)
         .map(|rd| {
             rd.filter_map(|e| e.ok().map(|e| e.path()))
@@ -167,7 +175,7 @@ fn backends_agree_on_a_synthetic_chain() {
     flex.seed(21);
     c.init(&flex).export_official(&w).unwrap();
     let inputs = synthetic_inputs(&c);
-    let mut first: Option<std::collections::BTreeMap<String, (Vec<usize>, Vec<f32>)>> = None;
+    let mut first: Option<obvln_duet::parity::NamedOutputs> = None;
     for (backend, device) in test_devices() {
         let (model, report) = c.init_official(&w, &device).unwrap();
         assert!(report.missing.is_empty());

@@ -1,11 +1,18 @@
 //! Official key set, export layout and load → export → reload round trips.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use burn::tensor::Device;
 use obvln_duet::parity::{HostTensor, read_safetensors};
 use obvln_duet::{DuetConfig, GlocalTextPathNavCMT, test_devices};
+
+/// This package's directory, read at run time (cargo sets it for tests): a test binary reused
+/// from a shared target dir built in another checkout must still read this checkout's fixtures.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+}
 
 fn official_keys() -> Vec<(String, Vec<usize>)> {
     include_str!("data/duet_state_dict.txt")
@@ -210,13 +217,13 @@ fn shape_mismatch_is_an_error() {
 /// `torch.save` from one of our exports, load to the same weights.
 #[test]
 fn torch_checkpoints_load_like_the_safetensors_export() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/pt");
+    let dir = manifest_dir().join("tests/data/pt");
     if !dir.join("pretrained.pt").is_file() {
         eprintln!("no .pt fixtures: skipping");
         return;
     }
     let device = Device::flex();
-    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/h32_l2p1x2_sprel_fuse");
+    let fx = manifest_dir().join("tests/fixtures/h32_l2p1x2_sprel_fuse");
     let c = DuetConfig::from_json_file(&fx.join("config.json")).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let (base, _) = c
