@@ -144,8 +144,27 @@ pub fn run(args: EvalArgs) -> Result<()> {
         let res = train::eval::evaluate_random_walk(&data, &t.cfg, t.cfg.seed)?;
         rows.insert(0, ("random walk".to_string(), res));
     }
-    println!("{}", train::eval::format_table(&rows));
-    if let Some(f) = &args.json {
+    let runs: Vec<(String, PathBuf)> = targets
+        .iter()
+        .filter_map(|t| t.run_dir.clone().map(|d| (t.label.clone(), d)))
+        .collect();
+    let plot_dir = args
+        .plots
+        .clone()
+        .or_else(|| runs.first().map(|r| r.1.clone()));
+    report(&rows, args.json.as_deref(), plot_dir.as_deref(), &runs)
+}
+
+/// Prints the table, writes the JSON (one row: its metrics; several: keyed by row label) and
+/// the plots (SR vs blocked edges; training curves of every run with a metrics.jsonl).
+fn report(
+    rows: &[(String, BTreeMap<String, SetMetrics>)],
+    json: Option<&std::path::Path>,
+    plot_dir: Option<&std::path::Path>,
+    runs: &[(String, PathBuf)],
+) -> Result<()> {
+    println!("{}", train::eval::format_table(rows));
+    if let Some(f) = json {
         if rows.len() == 1 {
             obvln_io::atomic_write_json(f, &rows[0].1, Some(2))?;
         } else {
@@ -155,22 +174,16 @@ pub fn run(args: EvalArgs) -> Result<()> {
         }
         println!("metrics written to {}", f.display());
     }
-    let plot_dir = args
-        .plots
-        .clone()
-        .or_else(|| targets.first().and_then(|t| t.run_dir.clone()));
     if let Some(dir) = plot_dir {
         let sr = dir.join("sr_vs_blocked_edges.png");
-        crate::plot::sr_vs_blocks(&sr, &rows)?;
+        crate::plot::sr_vs_blocks(&sr, rows)?;
         println!("plot: {}", sr.display());
-        for t in &targets {
-            if let Some(run) = &t.run_dir {
-                let m = run.join("metrics.jsonl");
-                if m.is_file() {
-                    let png = dir.join(format!("curves_{}.png", t.label));
-                    crate::plot::training_curves(&png, &m)?;
-                    println!("plot: {}", png.display());
-                }
+        for (label, run) in runs {
+            let m = run.join("metrics.jsonl");
+            if m.is_file() {
+                let png = dir.join(format!("curves_{label}.png"));
+                crate::plot::training_curves(&png, &m)?;
+                println!("plot: {}", png.display());
             }
         }
     }
@@ -235,57 +248,129 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
         }
         obvln_synth::generate(&synth, &args.data)?;
     }
-    let mut runs = Vec::new();
+    // one child process per setting, side by side: flex keeps one core busy per run, and the
+    // runs share nothing (each seeds its own device RNG, which is process-global)
+    let exe = std::env::current_exe().context("locating the xtask executable")?;
+    let mut children = Vec::new();
     for c in &args.configs {
-        let mut cfg = Config::load(c)?;
-        cfg.data.root = args.data.display().to_string();
-        if let Some(d) = &args.device {
-            cfg.device = d.clone();
-        }
-        if let Some(n) = args.iterations {
-            cfg.train.iterations = n;
-            cfg.train.eval_interval = cfg.train.eval_interval.min(n.max(1));
-        }
-        cfg.validate(c)?;
+        let cfg = demo_config(c, &args)?;
         let dir = cfg.run_dir();
         if dir.exists() {
             std::fs::remove_dir_all(&dir)
                 .with_context(|| format!("removing old {}", dir.display()))?;
         }
+        std::fs::create_dir_all(&dir).with_context(|| format!("{}", dir.display()))?;
+        let log = dir.join("demo.log");
+        let out = std::fs::File::create(&log).with_context(|| format!("{}", log.display()))?;
+        let mut cmd = std::process::Command::new(&exe);
+        cmd.arg("demo-run")
+            .arg("--config")
+            .arg(c)
+            .arg("--data")
+            .arg(&args.data);
+        if let Some(d) = &args.device {
+            cmd.arg("--device").arg(d);
+        }
+        if let Some(n) = args.iterations {
+            cmd.arg("--iterations").arg(n.to_string());
+        }
+        cmd.stdout(out.try_clone()?).stderr(out);
         println!(
-            "== training {} ({}, {} iterations, {})",
+            "== training and evaluating {} ({}, {} iterations, {}; log: {})",
             cfg.name,
             c.display(),
             cfg.train.iterations,
-            cfg.device
+            cfg.device,
+            log.display()
         );
-        let t = std::time::Instant::now();
-        train::run(
-            &cfg,
-            &train::RunOptions {
-                progress: true,
-                ..Default::default()
-            },
-        )?;
-        println!(
-            "   {} trained in {:.0} s",
-            cfg.name,
-            t.elapsed().as_secs_f64()
-        );
-        runs.push(dir);
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("starting {}", exe.display()))?;
+        children.push((cfg, dir, log, child));
     }
-    println!("== evaluating (best average val_unseen SPL checkpoints)");
+    let mut rows = Vec::new();
+    let mut runs = Vec::new();
+    let mut failed = Vec::new();
+    for (cfg, dir, log, mut child) in children {
+        let status = child.wait().context("waiting for a demo run")?;
+        if !status.success() {
+            failed.push(format!("{} ({status}; see {})", cfg.name, log.display()));
+            continue;
+        }
+        let res: BTreeMap<String, SetMetrics> = obvln_io::read_json(&dir.join("eval.json"))?;
+        println!("   {} done", cfg.name);
+        rows.push((cfg.name.clone(), res));
+        runs.push((cfg.name.clone(), dir));
+    }
+    if !failed.is_empty() {
+        bail!("demo runs failed: {}", failed.join(", "));
+    }
+    if let Some(c) = args.configs.first() {
+        let mut cfg = demo_config(c, &args)?;
+        cfg.data.eval_splits = vec!["val_seen".into(), "val_unseen".into()];
+        let data = train::data::load(&cfg, false)?;
+        let res = train::eval::evaluate_random_walk(&data, &cfg, cfg.seed)?;
+        rows.insert(0, ("random walk".to_string(), res));
+    }
+    println!("== results (best average val_unseen SPL checkpoint of each run)");
+    report(&rows, Some(&args.json), args.json.parent(), &runs)?;
+    println!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// A demo config with the demo's overrides (data root, device, iterations), validated.
+fn demo_config(c: &std::path::Path, args: &DemoArgs) -> Result<Config> {
+    let mut cfg = Config::load(c)?;
+    cfg.data.root = args.data.display().to_string();
+    if let Some(d) = &args.device {
+        cfg.device = d.clone();
+    }
+    if let Some(n) = args.iterations {
+        cfg.train.iterations = n;
+        cfg.train.eval_interval = cfg.train.eval_interval.min(n.max(1));
+    }
+    cfg.validate(c)?;
+    Ok(cfg)
+}
+
+/// `xtask demo-run` (started by `demo`, one per setting): trains one config, then evaluates
+/// its best checkpoint on val_seen and val_unseen into `<run>/eval.json`.
+#[derive(Args)]
+pub struct DemoRunArgs {
+    #[arg(long)]
+    pub config: PathBuf,
+    #[arg(long)]
+    pub data: PathBuf,
+    #[arg(long)]
+    pub device: Option<String>,
+    #[arg(long)]
+    pub iterations: Option<u64>,
+}
+
+pub fn run_demo_one(a: DemoRunArgs) -> Result<()> {
+    let demo = DemoArgs {
+        data: a.data.clone(),
+        configs: vec![a.config.clone()],
+        device: a.device.clone(),
+        iterations: a.iterations,
+        json: PathBuf::new(),
+    };
+    let cfg = demo_config(&a.config, &demo)?;
+    let t = std::time::Instant::now();
+    train::run(&cfg, &train::RunOptions::default())?;
+    println!("{} trained in {:.0} s", cfg.name, t.elapsed().as_secs_f64());
+    let dir = cfg.run_dir();
     run(EvalArgs {
-        run: runs,
+        run: vec![dir.clone()],
         checkpoint: None,
         config: None,
         splits: vec!["val_seen".into(), "val_unseen".into()],
-        json: Some(args.json.clone()),
-        plots: args.json.parent().map(|p| p.to_path_buf()),
-        device: args.device.clone(),
+        json: Some(dir.join("eval.json")),
+        plots: Some(dir.clone()),
+        device: a.device,
         max_episodes: 0,
-        random_walk: true,
+        random_walk: false,
     })?;
-    println!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
+    println!("{} done in {:.0} s", cfg.name, t.elapsed().as_secs_f64());
     Ok(())
 }

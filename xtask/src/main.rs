@@ -52,6 +52,10 @@ enum Command {
     /// The demo: synthetic world, train Basic and +ObVLN (tiny DUET), evaluate, print the table.
     #[cfg(feature = "model")]
     Demo(eval::DemoArgs),
+    /// One setting of the demo (started by `demo`): train, then evaluate into `<run>/eval.json`.
+    #[cfg(feature = "model")]
+    #[command(hide = true)]
+    DemoRun(eval::DemoRunArgs),
     /// Import the official HDF5 view/inpaint features into safetensors (`features import`, `info`).
     Features(features::FeaturesArgs),
     /// Generate the synthetic world (data root for the demo and tests).
@@ -85,6 +89,8 @@ fn main() -> anyhow::Result<()> {
         Command::Export(args) => export::run(args),
         #[cfg(feature = "model")]
         Command::Demo(args) => eval::run_demo(args),
+        #[cfg(feature = "model")]
+        Command::DemoRun(args) => eval::run_demo_one(args),
         Command::Synth(args) => synth::run(args),
         Command::Features(args) => features::run(args),
     }
