@@ -133,11 +133,11 @@ pub fn random_walk_episodes(
     Ok(out)
 }
 
-/// The random-walk baseline per `"<split>/<set>"`, on the same episodes as [`evaluate`].
-pub fn evaluate_random_walk(
+/// Aggregates per `"<split>/<set>"` of every non-empty evaluation set, with `per_set` giving
+/// the per-episode metrics of one set.
+fn per_set_metrics(
     data: &Data,
-    cfg: &Config,
-    seed: u64,
+    mut per_set: impl FnMut(&[obvln_env::Episode]) -> Result<Vec<EpisodeMetrics>>,
 ) -> Result<BTreeMap<String, SetMetrics>> {
     let mut res = BTreeMap::new();
     for (split, sets) in &data.eval {
@@ -145,12 +145,26 @@ pub fn evaluate_random_walk(
             if eps.is_empty() {
                 continue;
             }
-            let per = random_walk_episodes(data, cfg, eps, seed)?;
-            let agg = Aggregate::from_episodes(per.iter().map(|(_, _, m)| m))?;
+            let per = per_set(eps)?;
+            let agg = Aggregate::from_episodes(per.iter())?;
             res.insert(format!("{split}/{set}"), SetMetrics::from(agg));
         }
     }
     Ok(res)
+}
+
+/// The random-walk baseline per `"<split>/<set>"`, on the same episodes as [`evaluate`].
+pub fn evaluate_random_walk(
+    data: &Data,
+    cfg: &Config,
+    seed: u64,
+) -> Result<BTreeMap<String, SetMetrics>> {
+    per_set_metrics(data, |eps| {
+        Ok(random_walk_episodes(data, cfg, eps, seed)?
+            .into_iter()
+            .map(|(_, _, m)| m)
+            .collect())
+    })
 }
 
 /// Metrics per `"<split>/<set>"` (sets `r2r`, `block1`, …).
@@ -161,18 +175,12 @@ pub fn evaluate(
     device: &Device,
     progress: bool,
 ) -> Result<BTreeMap<String, SetMetrics>> {
-    let mut res = BTreeMap::new();
-    for (split, sets) in &data.eval {
-        for (set, eps) in sets {
-            if eps.is_empty() {
-                continue;
-            }
-            let per = run_episodes(model, data, cfg, device, eps, progress)?;
-            let agg = Aggregate::from_episodes(per.iter().map(|(_, m)| m))?;
-            res.insert(format!("{split}/{set}"), SetMetrics::from(agg));
-        }
-    }
-    Ok(res)
+    per_set_metrics(data, |eps| {
+        Ok(run_episodes(model, data, cfg, device, eps, progress)?
+            .into_iter()
+            .map(|(_, m)| m)
+            .collect())
+    })
 }
 
 /// The paper's Table 2 layout: one row per split, TL NE SR SPL for Block-1..3 then R2R.
