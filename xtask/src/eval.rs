@@ -288,11 +288,43 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
             .with_context(|| format!("starting {}", exe.display()))?;
         children.push((cfg, dir, log, child));
     }
+    // one progress bar per run, fed from the iterations its metrics.jsonl has logged
+    let bars = indicatif::MultiProgress::new();
+    let mut waiting: Vec<_> = children
+        .iter()
+        .map(|(cfg, ..)| {
+            let pb = bars.add(obvln_io::progress_bar(cfg.train.iterations, &cfg.name));
+            pb.enable_steady_tick(std::time::Duration::from_secs(1));
+            Some(pb)
+        })
+        .collect();
+    let mut statuses: Vec<Option<std::process::ExitStatus>> = vec![None; children.len()];
+    while statuses.iter().any(Option::is_none) {
+        for (k, (cfg, dir, _, child)) in children.iter_mut().enumerate() {
+            if statuses[k].is_some() {
+                continue;
+            }
+            if let Some(pb) = &waiting[k] {
+                let done = last_logged_iteration(&dir.join("metrics.jsonl"));
+                pb.set_position(done);
+                if done >= cfg.train.iterations {
+                    pb.set_message(format!("{} eval", cfg.name));
+                }
+            }
+            if let Some(st) = child.try_wait().context("waiting for a demo run")? {
+                statuses[k] = Some(st);
+                if let Some(pb) = waiting[k].take() {
+                    pb.finish();
+                }
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(500));
+    }
     let mut rows = Vec::new();
     let mut runs = Vec::new();
     let mut failed = Vec::new();
-    for (cfg, dir, log, mut child) in children {
-        let status = child.wait().context("waiting for a demo run")?;
+    for ((cfg, dir, log, _), status) in children.into_iter().zip(statuses) {
+        let status = status.context("a demo run was not waited for")?;
         if !status.success() {
             failed.push(format!("{} ({status}; see {})", cfg.name, log.display()));
             continue;
@@ -373,4 +405,16 @@ pub fn run_demo_one(a: DemoRunArgs) -> Result<()> {
     })?;
     println!("{} done in {:.0} s", cfg.name, t.elapsed().as_secs_f64());
     Ok(())
+}
+
+/// The highest `iter` of a training line in `metrics.jsonl` (0 while there is none).
+fn last_logged_iteration(metrics: &std::path::Path) -> u64 {
+    std::fs::read_to_string(metrics)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v.get("loss").is_some())
+        .filter_map(|v| v["iter"].as_u64())
+        .max()
+        .unwrap_or(0)
 }
