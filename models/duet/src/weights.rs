@@ -71,14 +71,21 @@ fn load_remapper() -> Result<KeyRemapper, DuetError> {
     remapper(&rules)
 }
 
-/// Burn path (as reported by burn-store) → official key.
-pub fn official_key(burn_path: &str) -> String {
-    let mut k = burn_path.to_string();
+/// A remapped file key (as burn-store reports unused ones) → the name it has in the file
+/// (after prefix stripping): the load rules undone, nothing else.
+fn file_key(remapped: &str) -> String {
+    let mut k = remapped.to_string();
     if let Ok(r) = remapper(EXPORT_RULES) {
         for (re, to) in r.to_regex_pairs() {
             k = re.replace_all(&k, to.as_str()).into_owned();
         }
     }
+    k
+}
+
+/// Burn path (as reported by burn-store) → official key.
+pub fn official_key(burn_path: &str) -> String {
+    let mut k = file_key(burn_path);
     if let Some(stem) = k.strip_suffix(".gamma") {
         k = format!("{stem}.weight");
     } else if let Some(stem) = k.strip_suffix(".beta") {
@@ -136,7 +143,7 @@ impl GlocalTextPathNavCMT {
                 .iter()
                 .map(|(k, _)| official_key(k))
                 .collect(),
-            unused: result.unused.clone(),
+            unused: result.unused.iter().map(|k| file_key(k)).collect(),
         };
         tracing::info!(
             file = %path.display(),

@@ -180,6 +180,11 @@ fn partial_file_reports_missing_and_unused_keys() {
         })
         .collect();
     kept.insert("mlm_head.predictions.bias".into(), (vec![3], vec![0.0; 3]));
+    // a pretraining-only tensor whose path holds `self` (renamed `self_` while loading)
+    kept.insert(
+        "lang_self_att.self.query.bias".into(),
+        (vec![3], vec![0.0; 3]),
+    );
     let p = dir.path().join("partial.safetensors");
     std::fs::write(&p, obvln_duet::parity::safetensors_bytes(&kept).unwrap()).unwrap();
     let mut fresh = c.init(&device);
@@ -197,7 +202,13 @@ fn partial_file_reports_missing_and_unused_keys() {
             "local_sap_head.net.3.weight"
         ]
     );
-    assert_eq!(r.unused, vec!["mlm_head.predictions.bias".to_string()]);
+    let mut unused = r.unused.clone();
+    unused.sort();
+    assert_eq!(
+        unused,
+        vec!["lang_self_att.self.query.bias", "mlm_head.predictions.bias"],
+        "unused keys are reported with their names in the file"
+    );
 }
 
 #[test]
