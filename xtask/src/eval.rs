@@ -253,7 +253,7 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
     let exe = std::env::current_exe().context("locating the xtask executable")?;
     let mut children = Vec::new();
     for c in &args.configs {
-        let cfg = demo_config(c, &args)?;
+        let cfg = demo_config(c, &args.data, args.device.as_deref(), args.iterations)?;
         let dir = cfg.run_dir();
         if dir.exists() {
             std::fs::remove_dir_all(&dir)
@@ -338,7 +338,7 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
         bail!("demo runs failed: {}", failed.join(", "));
     }
     if let Some(c) = args.configs.first() {
-        let mut cfg = demo_config(c, &args)?;
+        let mut cfg = demo_config(c, &args.data, args.device.as_deref(), args.iterations)?;
         cfg.data.eval_splits = vec!["val_seen".into(), "val_unseen".into()];
         let data = train::data::load(&cfg, false)?;
         let res = train::eval::evaluate_random_walk(&data, &cfg, cfg.seed)?;
@@ -351,13 +351,18 @@ pub fn run_demo(args: DemoArgs) -> Result<()> {
 }
 
 /// A demo config with the demo's overrides (data root, device, iterations), validated.
-fn demo_config(c: &std::path::Path, args: &DemoArgs) -> Result<Config> {
+fn demo_config(
+    c: &std::path::Path,
+    data: &std::path::Path,
+    device: Option<&str>,
+    iterations: Option<u64>,
+) -> Result<Config> {
     let mut cfg = Config::load(c)?;
-    cfg.data.root = args.data.display().to_string();
-    if let Some(d) = &args.device {
-        cfg.device = d.clone();
+    cfg.data.root = data.display().to_string();
+    if let Some(d) = device {
+        cfg.device = d.to_string();
     }
-    if let Some(n) = args.iterations {
+    if let Some(n) = iterations {
         cfg.train.iterations = n;
         cfg.train.eval_interval = cfg.train.eval_interval.min(n.max(1));
     }
@@ -380,14 +385,7 @@ pub struct DemoRunArgs {
 }
 
 pub fn run_demo_one(a: DemoRunArgs) -> Result<()> {
-    let demo = DemoArgs {
-        data: a.data.clone(),
-        configs: vec![a.config.clone()],
-        device: a.device.clone(),
-        iterations: a.iterations,
-        json: PathBuf::new(),
-    };
-    let cfg = demo_config(&a.config, &demo)?;
+    let cfg = demo_config(&a.config, &a.data, a.device.as_deref(), a.iterations)?;
     let t = std::time::Instant::now();
     train::run(&cfg, &train::RunOptions::default())?;
     println!("{} trained in {:.0} s", cfg.name, t.elapsed().as_secs_f64());

@@ -13,16 +13,13 @@ use train::SetMetrics;
 
 const COLORS: [RGBColor; 6] = [BLACK, RED, BLUE, GREEN, MAGENTA, CYAN];
 const FONT: &str = "sans-serif";
+const FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSansMono.ttf");
 
 fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // the bytes are a valid TrueType font (checked by the test below)
-        let _ = plotters::style::register_font(
-            FONT,
-            FontStyle::Normal,
-            include_bytes!("../assets/DejaVuSansMono.ttf"),
-        );
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
     });
 }
 
@@ -184,14 +181,7 @@ mod tests {
 
     #[test]
     fn shipped_font_is_valid() {
-        assert!(
-            plotters::style::register_font(
-                "test-font",
-                FontStyle::Normal,
-                include_bytes!("../assets/DejaVuSansMono.ttf"),
-            )
-            .is_ok()
-        );
+        assert!(plotters::style::register_font("test-font", FontStyle::Normal, FONT_BYTES).is_ok());
     }
 
     #[test]

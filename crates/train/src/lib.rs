@@ -281,6 +281,18 @@ impl Trainer {
         Ok((out, alpha))
     }
 
+    /// Writes a checkpoint directory (atomically); `with_optimizer` for resumable ones.
+    fn save_checkpoint(&self, dir: &Path, with_optimizer: bool, config_toml: &str) -> Result<()> {
+        checkpoint::save(
+            dir,
+            &self.model,
+            &self.model_config,
+            with_optimizer.then_some(&self.optim),
+            &self.state,
+            config_toml,
+        )
+    }
+
     /// One DUET dagger iteration (duet.md §5.1), top to bottom:
     /// zero loss → teacher-forced rollout on a new batch (weight `ml_weight`) → sampled rollout on
     /// another new batch (weight 1) → NaN guard → one backward → global grad-norm clip → AdamW step.
@@ -520,23 +532,9 @@ fn eval_and_checkpoint(tr: &mut Trainer, paths: &RunPaths, config_toml: &str) ->
             improved.push(k);
         }
     }
-    checkpoint::save(
-        &paths.latest,
-        &tr.model,
-        &tr.model_config,
-        Some(&tr.optim),
-        &tr.state,
-        config_toml,
-    )?;
+    tr.save_checkpoint(&paths.latest, true, config_toml)?;
     for k in improved {
-        checkpoint::save(
-            &paths.best(&k),
-            &tr.model,
-            &tr.model_config,
-            None,
-            &tr.state,
-            config_toml,
-        )?;
+        tr.save_checkpoint(&paths.best(&k), false, config_toml)?;
     }
     Ok(())
 }
@@ -592,14 +590,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
         if step % cfg.train.eval_interval == 0 || step == total {
             pb.suspend(|| eval_and_checkpoint(&mut tr, &paths, &config_toml))?;
         } else if step == end {
-            checkpoint::save(
-                &paths.latest,
-                &tr.model,
-                &tr.model_config,
-                Some(&tr.optim),
-                &tr.state,
-                &config_toml,
-            )?;
+            tr.save_checkpoint(&paths.latest, true, &config_toml)?;
         }
     }
     pb.finish_and_clear();
