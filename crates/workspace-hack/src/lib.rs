@@ -1,0 +1,1 @@
+//! No code: this crate only pins the features of shared dependencies (see its `Cargo.toml`).
