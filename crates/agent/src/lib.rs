@@ -1,20 +1,19 @@
-//! The DUET navigation agent: graph map, rollout, teacher, ObVLN curriculum and virtual nodes.
+//! Navigation agents: a model-agnostic rollout loop and the policies that plug into it.
 //!
-//! * [`graph_map`]: `FloydGraph` / `GraphMap` replicated exactly (no burn imports).
-//! * [`teacher`]: teacher actions (`_teacher_action_r4r`).
-//! * [`sampling`]: Table 3 sampling strategies and the curriculum α(t).
-//! * [`rollout`]: one batched rollout (`GMapNavAgent.rollout`).
-//! * [`params`]: deterministic parameter ids and global grad-norm clipping.
+//! * [`rollout`]: one batched rollout (feedback teacher / sample / argmax, teacher
+//!   cross-entropy, sampling, entropy, ended flags, trajectories).
+//! * [`policy`]: the [`Policy`] trait a model implements for the loop.
+//! * [`duet`]: the DUET policy: graph map (`FloydGraph` / `GraphMap` replicated exactly), panorama
+//!   tokens, teacher (`_teacher_action_r4r`), ObVLN virtual nodes.
 
-pub mod graph_map;
-pub mod params;
+pub mod duet;
+pub mod policy;
 pub mod rollout;
-pub mod sampling;
-pub mod teacher;
 
-pub use graph_map::{FloydGraph, GraphMap};
-pub use rollout::{AgentConfig, ExpertGoal, Feedback, GraphMode, RolloutOutput, ce_sum, rollout};
-pub use sampling::{CurriculumUnit, Strategy};
+pub use duet::graph_map::{FloydGraph, GraphMap};
+pub use duet::{AgentConfig, DuetPolicy, ExpertGoal, GraphMode};
+pub use policy::{Move, Policy, TeacherStep};
+pub use rollout::{Feedback, IGNORE, RolloutOutput, RolloutSettings, ce_sum, rollout};
 
 /// Errors of the agent.
 #[derive(Debug, thiserror::Error)]

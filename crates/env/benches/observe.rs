@@ -57,10 +57,6 @@ fn bench(c: &mut Criterion) {
     c.bench_function("observations, batch 64 (blocked, seen nodes)", |b| {
         b.iter(|| env.observations().unwrap())
     });
-    c.bench_function("panorama batch, 64 × 768", |b| {
-        let obs = env.observations().unwrap();
-        b.iter(|| obvln_env::PanoramaBatch::from_observations(&obs))
-    });
 }
 
 criterion_group!(benches, bench);

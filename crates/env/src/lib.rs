@@ -3,13 +3,15 @@
 //! * [`candidates`]: MatterSim's discretised navigable locations and DUET's `make_candidate`
 //!   from connectivity poses alone (a 36-view sweep port and the closed form), a per-scan cache.
 //! * [`angles`]: view snapping and the DUET / HAMT angle features.
-//! * [`obs`]: observations as plain data (view features, candidates, seen nodes, panorama tokens).
+//! * [`obs`]: observations as plain data (view features, candidates, seen nodes).
 //! * [`env`]: the batched environment with obstructed (R2R-UNO) episodes.
+//! * [`episode`]: episodes from annotations (R2R and the R2R-UNO copies).
 //! * [`relangles`]: DUET's `scanvp_candview_relangles.json`.
 
 pub mod angles;
 pub mod candidates;
 pub mod env;
+pub mod episode;
 pub mod obs;
 pub mod relangles;
 
@@ -20,7 +22,8 @@ pub use candidates::{
 pub use env::{
     EnvConfig, Episode, Fidelity, NavEnv, Scene, SeenFormula, World, seen_node_position,
 };
-pub use obs::{CandidateObs, Observation, PanoToken, PanoramaBatch, SeenNode};
+pub use episode::{block_episode, loop_erase, r2r_episode};
+pub use obs::{CandidateObs, Observation, SeenNode};
 
 use obvln_data::features::FeatureError;
 use obvln_graph::GraphError;

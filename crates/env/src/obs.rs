@@ -1,6 +1,6 @@
 //! Observations: plain data, model-agnostic (duet.md §4.2–4.3, §7.5–7.6).
 
-use obvln_data::features::{NUM_VIEWS, ViewFeatures};
+use obvln_data::features::ViewFeatures;
 
 use crate::angles::{
     angle_feature, duet_view_angles, hamt_view_angles, view_elevation, view_heading,
@@ -62,25 +62,6 @@ pub struct SeenNode {
     pub idx: usize,
 }
 
-/// One panorama token (duet.md §4.3, §7.6).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PanoToken {
-    /// View whose feature the token carries.
-    pub view: usize,
-    /// 4 angle dims (candidate / seen-node / view angle).
-    pub angle: [f32; 4],
-    /// 1 = candidate or seen node, 0 = plain view.
-    pub nav_type: u8,
-}
-
-impl PanoToken {
-    /// DUET `loc_fts`: `[4 angle dims, 1, 1, 1]`.
-    pub fn loc_fts(&self) -> [f32; 7] {
-        let a = self.angle;
-        [a[0], a[1], a[2], a[3], 1.0, 1.0, 1.0]
-    }
-}
-
 /// What the agent observes at one step.
 #[derive(Debug, Clone)]
 pub struct Observation {
@@ -120,39 +101,6 @@ impl Observation {
     pub fn hamt_view_angles(&self) -> [[f32; 4]; 36] {
         hamt_view_angles(self.view_index)
     }
-
-    /// DUET `_panorama_feature_variable` (ObVLN: seen nodes after the candidates): candidates in
-    /// order (nav type 1), seen nodes (nav type 1), then every view not used by either, ascending.
-    pub fn panorama_tokens(&self) -> Vec<PanoToken> {
-        let mut used = [false; NUM_VIEWS];
-        let mut out = Vec::with_capacity(NUM_VIEWS + self.candidates.len() + self.seen_nodes.len());
-        for c in &self.candidates {
-            used[c.point_id] = true;
-            out.push(PanoToken {
-                view: c.point_id,
-                angle: c.angle,
-                nav_type: 1,
-            });
-        }
-        for s in &self.seen_nodes {
-            used[s.point_id] = true;
-            out.push(PanoToken {
-                view: s.point_id,
-                angle: s.angle,
-                nav_type: 1,
-            });
-        }
-        for (ix, a) in self.view_angles.iter().enumerate() {
-            if !used[ix] {
-                out.push(PanoToken {
-                    view: ix,
-                    angle: *a,
-                    nav_type: 0,
-                });
-            }
-        }
-        out
-    }
 }
 
 /// DUET view angle features of a state (re-exported for agents that build their own tokens).
@@ -165,63 +113,4 @@ pub fn view_centre_angle(ix: usize, base: usize) -> (f64, f64, [f32; 4]) {
     let h = view_heading(ix) - view_heading(base);
     let e = view_elevation(ix) - view_elevation(base);
     (h, e, angle_feature(h, e))
-}
-
-/// A padded batch of panorama tokens (row-major, zero padding, nav type 0 on padding).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct PanoramaBatch {
-    pub batch: usize,
-    /// Longest token list in the batch.
-    pub max_len: usize,
-    pub feature_dim: usize,
-    /// batch × max_len × feature_dim
-    pub img_fts: Vec<f32>,
-    /// batch × max_len × 7
-    pub loc_fts: Vec<f32>,
-    /// batch × max_len
-    pub nav_types: Vec<u8>,
-    /// Number of real tokens per item (`view_lens`).
-    pub lens: Vec<usize>,
-    /// Candidate viewpoint ids per item (`cand_vpids`).
-    pub cand_vpids: Vec<Vec<String>>,
-    /// Seen-node ids per item (`seen_vpids`).
-    pub seen_vpids: Vec<Vec<String>>,
-}
-
-impl PanoramaBatch {
-    /// Builds the padded batch of [`Observation::panorama_tokens`].
-    pub fn from_observations(obs: &[Observation]) -> Self {
-        let tokens: Vec<Vec<PanoToken>> = obs.iter().map(Observation::panorama_tokens).collect();
-        let max_len = tokens.iter().map(Vec::len).max().unwrap_or(0);
-        let dim = obs.first().map(|o| o.feature_dim).unwrap_or(0);
-        let b = obs.len();
-        let mut img = vec![0f32; b * max_len * dim];
-        let mut loc = vec![0f32; b * max_len * 7];
-        let mut nav = vec![0u8; b * max_len];
-        for (i, (o, toks)) in obs.iter().zip(&tokens).enumerate() {
-            for (t, tok) in toks.iter().enumerate() {
-                let r = i * max_len + t;
-                img[r * dim..(r + 1) * dim].copy_from_slice(&o.view_feature(tok.view)[..dim]);
-                loc[r * 7..(r + 1) * 7].copy_from_slice(&tok.loc_fts());
-                nav[r] = tok.nav_type;
-            }
-        }
-        Self {
-            batch: b,
-            max_len,
-            feature_dim: dim,
-            img_fts: img,
-            loc_fts: loc,
-            nav_types: nav,
-            lens: tokens.iter().map(Vec::len).collect(),
-            cand_vpids: obs
-                .iter()
-                .map(|o| o.candidates.iter().map(|c| c.viewpoint.clone()).collect())
-                .collect(),
-            seen_vpids: obs
-                .iter()
-                .map(|o| o.seen_nodes.iter().map(|s| s.id.clone()).collect())
-                .collect(),
-        }
-    }
 }

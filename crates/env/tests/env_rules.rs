@@ -90,25 +90,9 @@ fn unobstructed_observation_field_by_field() {
     assert_eq!(o.view_feature(7), &[0.0, 7.0]);
     assert!(close4(o.view_angles[0], af(-60.0 * DEG, -30.0 * DEG)));
     assert!(close4(o.view_angles[26], af(0.0, 30.0 * DEG)));
-    // tokens: 5 candidates, then the 32 views not in {6, 12, 13, 15}
-    let toks = o.panorama_tokens();
-    assert_eq!(toks.len(), 37);
-    assert_eq!(
-        toks.iter().take(5).map(|t| t.view).collect::<Vec<_>>(),
-        [12, 13, 15, 15, 6]
-    );
-    assert!(toks[..5].iter().all(|t| t.nav_type == 1) && toks[5..].iter().all(|t| t.nav_type == 0));
-    let rest: Vec<usize> = toks[5..].iter().map(|t| t.view).collect();
-    let want: Vec<usize> = (0..36).filter(|v| ![6, 12, 13, 15].contains(v)).collect();
-    assert_eq!(rest, want);
-    assert_eq!(toks[5].loc_fts()[4..], [1.0, 1.0, 1.0]);
-    assert!(close4(toks[2].angle, af(30.0 * DEG, 0.0)));
     assert!(o.seen_nodes.is_empty() && !o.inpainted);
     // distance to the goal F: A-B-F or A-C-F, 4 m
     assert!((o.distance_to_goal - 4.0).abs() < 1e-12);
-    let batch = obvln_env::PanoramaBatch::from_observations(&obs);
-    assert_eq!((batch.batch, batch.max_len, batch.feature_dim), (1, 37, 2));
-    assert_eq!(&batch.img_fts[..4], &[0.0, 12.0, 0.0, 13.0]);
 }
 
 #[test]
@@ -154,9 +138,6 @@ fn blocked_candidates_disappear_in_both_directions() {
     // from C: A (270°) hidden, only F remains
     assert_eq!(ids(&obs[1]), ["F"]);
     assert!(obs.iter().all(|o| o.seen_nodes.is_empty()));
-    // G keeps view 15 as a candidate token; C's token is gone
-    let toks = obs[0].panorama_tokens();
-    assert_eq!(toks.len(), 4 + 36 - 4);
 }
 
 #[test]
@@ -206,9 +187,6 @@ fn inpainted_features_with_first_match_and_fallback() {
             (1.0, false)
         ]
     );
-    // candidate tokens take the (inpainted) feature of their view
-    let b = obvln_env::PanoramaBatch::from_observations(&obs[..1]);
-    assert_eq!(&b.img_fts[..2], &[50.0, 12.0]);
     // use_inpaint off → normal features everywhere
     let (_d2, mut env) = env_with(
         EnvConfig {
@@ -282,17 +260,6 @@ fn seen_nodes_ids_angles_and_both_position_formulas() {
     assert!(close3(s[0].position, [3.0, 0.0, 0.0]));
     assert!(close3(s[1].position, [-1.0, 0.0, 0.0]));
     assert!(close3(s[2].position, [0.0, -c3, -1.5]));
-    // tokens: candidates, the seen node (nav type 1, its view), then views not used by either
-    let toks = obs[0].panorama_tokens();
-    assert_eq!(
-        toks.iter()
-            .take(5)
-            .map(|t| (t.view, t.nav_type))
-            .collect::<Vec<_>>(),
-        [(12, 1), (13, 1), (15, 1), (6, 1), (15, 1)]
-    );
-    assert_eq!(toks.len(), 5 + 32);
-    assert!(close4(toks[4].angle, af(s30, 0.0)));
     // training env, reference: c + 3(sin e cos h, sin e sin h, cos e)
     for (cfg, formula_is_train) in [(train, true), (paper_train, false)] {
         let (_d, mut env) = env_with(cfg, None);

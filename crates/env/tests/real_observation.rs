@@ -140,25 +140,4 @@ fn real_viewpoint_observation_field_by_field() {
         .sqrt();
         assert!((c.distance - len).abs() < 1e-5);
     }
-    let toks = o.panorama_tokens();
-    assert_eq!(toks.len(), o.candidates.len() + 36 - used.len());
-    let plain: Vec<usize> = toks[o.candidates.len()..].iter().map(|t| t.view).collect();
-    assert_eq!(
-        plain,
-        (0..36).filter(|v| !used.contains(v)).collect::<Vec<_>>()
-    );
-    for t in &toks[o.candidates.len()..] {
-        let (h, e) = (
-            (t.view % 12) as f64 * d30 - 5.0 * d30,
-            (t.view / 12) as f64 * d30 - d30,
-        );
-        let want = [
-            h.sin() as f32,
-            h.cos() as f32,
-            e.sin() as f32,
-            e.cos() as f32,
-        ];
-        assert_eq!(t.angle, want, "view {}", t.view);
-        assert_eq!(t.nav_type, 0);
-    }
 }

@@ -2,9 +2,11 @@
 
 use std::path::{Path, PathBuf};
 
-use obvln_agent::{ExpertGoal, GraphMode, Strategy};
+use obvln_agent::{ExpertGoal, GraphMode};
 use obvln_env::Fidelity;
 use serde::{Deserialize, Serialize};
+
+use crate::sampling::Strategy;
 
 /// Configuration errors; every message names the file and key.
 #[derive(Debug, thiserror::Error)]

@@ -6,13 +6,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{Result, bail};
-use obvln_agent::teacher::loop_erase;
 use obvln_data::annotations::{
     BlockEntry, BlockSets, InstructionItem, construct_instrs, load_paths, load_splits, split_file,
 };
 use obvln_data::features::{FeatureStore, InpaintStore, SafetensorsFeatureStore};
 use obvln_data::tokenizer::BertTokenizer;
-use obvln_env::{Episode, Fidelity, World};
+use obvln_env::{Episode, World, block_episode, r2r_episode};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -25,49 +24,6 @@ pub struct TrainItem {
     pub item: InstructionItem,
     /// `(x, k, entry)`: entry k of block set x.
     pub pool: Vec<(usize, usize, BlockEntry)>,
-}
-
-/// The unobstructed episode of an instruction (`_0_0` copy in evaluation).
-pub fn r2r_episode(it: &InstructionItem, instr_id: String) -> Episode {
-    Episode {
-        instr_id,
-        scan: it.scan.clone(),
-        path_id: it.path_id.to_string(),
-        heading: it.heading,
-        instr_encoding: it.instr_encoding.clone(),
-        path: it.path.clone(),
-        gt_path: it.path.clone(),
-        r2r_path: it.path.clone(),
-        endpoint: it.path.last().cloned().unwrap_or_default(),
-        blocked: Vec::new(),
-    }
-}
-
-/// The obstructed copy `"{instr_id}_{x}_{k}"`. `reference`: teacher path = `new_path` (released);
-/// `paper`: the walkable `detailed_path` (loops erased), which ends at the R2R goal.
-pub fn block_episode(
-    it: &InstructionItem,
-    x: usize,
-    k: usize,
-    e: &BlockEntry,
-    fidelity: Fidelity,
-) -> Episode {
-    let path = match fidelity {
-        Fidelity::Reference => e.new_path.clone(),
-        Fidelity::Paper => loop_erase(&e.detailed_path),
-    };
-    Episode {
-        instr_id: format!("{}_{x}_{k}", it.instr_id),
-        scan: it.scan.clone(),
-        path_id: it.path_id.to_string(),
-        heading: it.heading,
-        instr_encoding: it.instr_encoding.clone(),
-        path,
-        gt_path: e.detailed_path.clone(),
-        r2r_path: it.path.clone(),
-        endpoint: it.path.last().cloned().unwrap_or_default(),
-        blocked: e.blocked_edges.clone(),
-    }
 }
 
 /// Everything loaded for a run.
@@ -384,34 +340,5 @@ mod tests {
         let mut o3 = Vec::new();
         let rest: Vec<Vec<usize>> = (0..3).map(|_| c3.next_batch(n, b, seed, &mut o3)).collect();
         assert_eq!(rest, all[3..].to_vec());
-    }
-
-    #[test]
-    fn block_episode_fidelity() {
-        let it = InstructionItem {
-            instr_id: "7_0".into(),
-            path_id: 7,
-            instr_index: 0,
-            scan: "s".into(),
-            path: ["A", "B", "C", "D", "E"].map(String::from).to_vec(),
-            heading: 0.0,
-            instruction: String::new(),
-            instr_encoding: vec![101, 102],
-        };
-        let e = BlockEntry {
-            blocked_edges: vec![["C".into(), "D".into()]],
-            new_path: ["A", "B", "C", "E"].map(String::from).to_vec(),
-            original_path: it.path.clone(),
-            detailed_path: ["A", "B", "C", "F", "G", "D", "E"]
-                .map(String::from)
-                .to_vec(),
-        };
-        let r = block_episode(&it, 1, 0, &e, Fidelity::Reference);
-        assert_eq!(r.instr_id, "7_0_1_0");
-        assert_eq!(r.path, e.new_path);
-        assert_eq!(r.gt_path, e.detailed_path);
-        assert_eq!(r.endpoint, "E");
-        let p = block_episode(&it, 1, 0, &e, Fidelity::Paper);
-        assert_eq!(p.path, e.detailed_path);
     }
 }

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use anyhow::Result;
 use burn::tensor::Device;
-use obvln_agent::{Feedback, rollout};
+use obvln_agent::Feedback;
 use obvln_duet::GlocalTextPathNavCMT;
 use obvln_env::NavEnv;
 use obvln_metrics::{Aggregate, EpisodeMetrics, episode_metrics_segments};
@@ -72,13 +72,13 @@ pub fn run_episodes(
         indicatif::ProgressBar::hidden()
     };
     for chunk in episodes.chunks(cfg.train.batch_size.max(1)) {
-        let r = rollout(
+        let r = crate::rollout(
             model,
+            &agent,
             &mut env,
             chunk.to_vec(),
             Feedback::Argmax,
             false,
-            &agent,
             &mut rng,
             device,
         )?;

@@ -5,6 +5,8 @@ pub mod checkpoint;
 pub mod config;
 pub mod data;
 pub mod eval;
+pub mod params;
+pub mod sampling;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -14,18 +16,21 @@ use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
-use obvln_agent::params::{clip_grad_norm, stable_param_ids};
-use obvln_agent::{AgentConfig, Feedback, GraphMode, RolloutOutput, Strategy, rollout};
+use obvln_agent::{
+    AgentConfig, AgentError, DuetPolicy, Feedback, GraphMode, RolloutOutput, RolloutSettings,
+};
 use obvln_duet::{DuetConfig, GlocalTextPathNavCMT};
-use obvln_env::{EnvConfig, Episode, NavEnv};
+use obvln_env::{EnvConfig, Episode, NavEnv, block_episode, r2r_episode};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
 pub use checkpoint::TrainState;
 pub use config::{Config, DeviceSpec};
-use data::{Data, OrderCache, TrainItem, block_episode, r2r_episode};
+use data::{Data, OrderCache, TrainItem};
 pub use eval::{SetMetrics, evaluate};
+use params::{clip_grad_norm, stable_param_ids};
+use sampling::Strategy;
 
 /// Options that are not part of the experiment (CLI / tests).
 #[derive(Debug, Clone, Default)]
@@ -88,6 +93,31 @@ pub fn agent_config(cfg: &Config) -> AgentConfig {
         theta: cfg.agent.theta,
         expert_goal: cfg.agent.expert_goal,
     }
+}
+
+/// One rollout of the DUET policy on `episodes`.
+#[allow(clippy::too_many_arguments)]
+pub fn rollout(
+    model: &GlocalTextPathNavCMT,
+    agent: &AgentConfig,
+    env: &mut NavEnv,
+    episodes: Vec<Episode>,
+    feedback: Feedback,
+    train_ml: bool,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Result<RolloutOutput, AgentError> {
+    let policy = DuetPolicy {
+        model,
+        config: *agent,
+        device: device.clone(),
+    };
+    let settings = RolloutSettings {
+        feedback,
+        train_ml,
+        max_action_len: agent.max_action_len,
+    };
+    obvln_agent::rollout(&policy, env, episodes, settings, rng)
 }
 
 /// Env settings for training (`training = true`) or evaluation envs.
@@ -156,9 +186,8 @@ pub fn next_episodes(
     let strategy = if aug { Strategy::None } else { cfg.sampling };
     let iteration = st.step;
     if strategy.is_pathwise() {
-        let expanded = obvln_agent::sampling::expand_pathwise(
-            &items.iter().map(|t| t.pool.len()).collect::<Vec<_>>(),
-        );
+        let expanded =
+            sampling::expand_pathwise(&items.iter().map(|t| t.pool.len()).collect::<Vec<_>>());
         let order = cache.get(expanded.len(), cfg.seed, st.cursor.epoch);
         let idx = st.cursor.next_batch(expanded.len(), b, cfg.seed, order);
         let eps = idx
@@ -270,11 +299,11 @@ impl Trainer {
         };
         let out = rollout(
             &self.model,
+            &self.agent,
             env,
             eps,
             feedback,
             true,
-            &self.agent,
             rng,
             &self.device,
         )?;

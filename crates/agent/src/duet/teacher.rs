@@ -1,9 +1,7 @@
 //! Teacher actions (`_teacher_action_r4r`, expert policy "spl"; duet.md §4.6, §7.3, §7.6).
 
-use crate::graph_map::UNREACHABLE;
-
-/// The ignore index of the cross-entropy (`--ignoreid`).
-pub const IGNORE: i64 = -100;
+use super::graph_map::UNREACHABLE;
+pub use crate::rollout::IGNORE;
 
 /// Everything the teacher needs for one batch item at one step.
 pub struct TeacherInput<'a> {
@@ -61,20 +59,6 @@ pub fn teacher_action(
         }
     }
     best
-}
-
-/// Removes loops from a walk (a revisited node cuts back to its first visit), so that teacher
-/// forcing on a walkable detour path never targets an already visited node (fidelity "paper").
-pub fn loop_erase(path: &[String]) -> Vec<String> {
-    let mut out: Vec<String> = Vec::new();
-    for v in path {
-        if let Some(i) = out.iter().position(|u| u == v) {
-            out.truncate(i + 1);
-        } else {
-            out.push(v.clone());
-        }
-    }
-    out
 }
 
 #[cfg(test)]
@@ -175,14 +159,5 @@ mod tests {
         assert_eq!(teacher_action(&ob, d, map), 0);
         let ob = TeacherInput { goal: "E", ..inp };
         assert_eq!(teacher_action(&ob, d, map), 2); // E (index 2): 0 + 10 ties C: 8 + 2, first wins
-    }
-
-    #[test]
-    fn teacher_loop_erase() {
-        assert_eq!(
-            loop_erase(&s(&["A", "B", "C", "B", "D"])),
-            s(&["A", "B", "D"])
-        );
-        assert_eq!(loop_erase(&s(&["A", "B"])), s(&["A", "B"]));
     }
 }

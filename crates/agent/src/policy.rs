@@ -1,0 +1,84 @@
+//! What a model contributes to a rollout (burn-rl's environment / policy split): the
+//! model-agnostic loop in [`crate::rollout`] drives any [`Policy`].
+
+use burn::tensor::Tensor;
+use obvln_env::{Episode, Observation};
+
+use crate::AgentError;
+use crate::rollout::Feedback;
+
+/// The step and mode a teacher label is asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TeacherStep {
+    /// Step index (0 = first decision).
+    pub t: usize,
+    /// Teacher forcing: follow the episode path by step index; otherwise the expert policy.
+    pub imitation: bool,
+}
+
+/// What a chosen action does in the environment.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Move {
+    /// The episode ends here.
+    Stop,
+    /// Walk these nodes, in order (the current node excluded), and take the next decision there.
+    Walk(Vec<String>),
+}
+
+/// A navigation model as the rollout sees it: per-episode state, the instruction encoded once,
+/// the scores of the current step's actions, and what an action does.
+pub trait Policy {
+    /// Per-episode state carried from step to step (DUET: its graph map).
+    type State;
+    /// The batch's encoded instructions (computed once per rollout).
+    type Instructions;
+
+    /// The state at the episode's first observation.
+    fn start(&self, ob: &Observation) -> Self::State;
+
+    /// Encodes the batch's instructions.
+    fn encode_instructions(&self, episodes: &[Episode]) -> Result<Self::Instructions, AgentError>;
+
+    /// `[B, A]` logits of this step's actions (−inf = not allowed). Items that have `ended` are
+    /// scored too (their rows are ignored), but their state must not change.
+    fn score(
+        &self,
+        instructions: &Self::Instructions,
+        states: &mut [Self::State],
+        obs: &[Observation],
+        ended: &[bool],
+        t: usize,
+    ) -> Result<Tensor<2>, AgentError>;
+
+    /// Sees the softmax row of an item that has not ended (DUET records its stop score).
+    fn observe_probs(&self, _state: &mut Self::State, _ob: &Observation, _probs: &[f32]) {}
+
+    /// The teacher's action index for an item that has not ended, or [`crate::IGNORE`].
+    /// `env_distance(a, b)` is the episode's true (obstructed) shortest distance.
+    fn teacher(
+        &self,
+        state: &Self::State,
+        ob: &Observation,
+        episode: &Episode,
+        step: TeacherStep,
+        env_distance: &dyn Fn(&str, &str) -> f64,
+    ) -> i64;
+
+    /// What action `a` (chosen under `feedback`) does for an item that has not ended.
+    fn decide(
+        &self,
+        state: &Self::State,
+        ob: &Observation,
+        episode: &Episode,
+        feedback: Feedback,
+        a: usize,
+    ) -> Move;
+
+    /// The walk recorded when an episode ends (DUET: back to the map's best stop node).
+    fn final_walk(&self, _state: &Self::State, _ob: &Observation) -> Option<Vec<String>> {
+        None
+    }
+
+    /// The state after the environment moved (an item that has not ended).
+    fn update(&self, state: &mut Self::State, ob: &Observation);
+}
