@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::f64::consts::{PI, TAU};
 
 use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 
 use crate::rng;
 use crate::vocab::{self, DOOR, HALLWAY, OBJECTS, ROOM_TYPES};
@@ -389,19 +390,51 @@ fn find(parent: &mut [usize], mut x: usize) -> usize {
 }
 
 /// Generates building `index` of a world with `seed`.
+///
+/// Everything is drawn from one random stream, step by step in this order (the order is part of
+/// the output: reordering the steps changes every world).
 pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Building {
     let mut rng = rng::stream(seed, "building", index as u64, 0);
-    let mut scan = rng::scan_id(&mut rng, 11);
-    while taken_scans.contains(&scan) {
-        scan = rng::scan_id(&mut rng, 11);
+    let scan = draw_scan_id(&mut rng, taken_scans);
+    let layout = lay_out_rooms(&mut rng);
+    let rooms = assign_room_kinds(&mut rng, &layout);
+    let walls = candidate_door_walls(&rooms);
+    let door_walls = choose_door_walls(&mut rng, walls, rooms.len());
+    let mut b = place_building(&mut rng, scan, rooms);
+    let (room_vps, mut edges) = b.add_grid_viewpoints(&mut rng);
+    b.add_door_viewpoints(&mut rng, door_walls, &room_vps, &mut edges);
+    b.assign_ids_and_poses(&mut rng);
+    b.connect(edges);
+    b.add_room_objects(&mut rng);
+    b.add_door_objects();
+    b
+}
+
+/// A fresh 11-character scan id, redrawn until it differs from the `taken` ones.
+fn draw_scan_id(rng: &mut ChaCha8Rng, taken: &[String]) -> String {
+    let mut scan = rng::scan_id(rng, 11);
+    while taken.contains(&scan) {
+        scan = rng::scan_id(rng, 11);
     }
-    // Layout: two rows of 2–3 rooms, optionally with a corridor between the rows.
+    scan
+}
+
+/// Room rectangles in local metres, before room kinds are assigned.
+struct Layout {
+    rects: Vec<[f64; 4]>,
+    /// Whether a 2 m corridor spans the building between the two rows.
+    corridor: bool,
+    /// Total width (x extent) of the building.
+    width: f64,
+}
+
+/// Layout: two rows of 2–3 rooms (widths 3.2–5.2 m, row depths 3.2–5.0 m), optionally with a
+/// full-width 2 m corridor between the rows; rectangles row by row, the corridor after row 0.
+fn lay_out_rooms(rng: &mut ChaCha8Rng) -> Layout {
     let cols = rng.random_range(2..=3usize);
     let corridor = rng.random_bool(0.5);
-    let widths: Vec<f64> = (0..cols)
-        .map(|_| rng::uniform(&mut rng, 3.2, 5.2))
-        .collect();
-    let depths: Vec<f64> = (0..2).map(|_| rng::uniform(&mut rng, 3.2, 5.0)).collect();
+    let widths: Vec<f64> = (0..cols).map(|_| rng::uniform(rng, 3.2, 5.2)).collect();
+    let depths: Vec<f64> = (0..2).map(|_| rng::uniform(rng, 3.2, 5.0)).collect();
     let mut xs = vec![0.0];
     for w in &widths {
         xs.push(xs.last().copied().unwrap_or(0.0) + w);
@@ -418,15 +451,26 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
             y += 2.0;
         }
     }
+    Layout {
+        rects,
+        corridor,
+        width: xs[cols],
+    }
+}
+
+/// Room kinds: the corridor is a hallway; the other rooms take the room types in a shuffled
+/// order (hallway excluded when there is a corridor), cycling if there are more rooms than types.
+fn assign_room_kinds(rng: &mut ChaCha8Rng, layout: &Layout) -> Vec<Room> {
+    let corridor = layout.corridor;
     let mut kinds: Vec<usize> = (0..ROOM_TYPES.len())
         .filter(|&k| !(corridor && k == HALLWAY))
         .collect();
-    rng::shuffle(&mut rng, &mut kinds);
+    rng::shuffle(rng, &mut kinds);
     let mut rooms = Vec::new();
     let mut next_kind = 0;
-    for rect in rects {
+    for &rect in &layout.rects {
         let is_corridor = corridor
-            && rect[2] - rect[0] > xs[cols] - 1e-9
+            && rect[2] - rect[0] > layout.width - 1e-9
             && (rect[3] - rect[1] - 2.0).abs() < 1e-9;
         let kind = if is_corridor {
             HALLWAY
@@ -436,8 +480,22 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
         };
         rooms.push(Room { kind, rect });
     }
+    rooms
+}
 
-    // Candidate doors: shared walls at least 1.6 m long.
+/// A wall segment shared by rooms `rooms[0]` and `rooms[1]`, long enough for a door.
+#[derive(Clone, Copy, Debug)]
+struct Wall {
+    rooms: [usize; 2],
+    start: [f64; 2],
+    end: [f64; 2],
+    /// Unit normal pointing from `rooms[0]` into `rooms[1]`.
+    normal: [f64; 2],
+}
+
+/// Candidate doors: every wall shared by two rooms over at least 1.6 m, for room pairs `i < j`
+/// in order (vertical walls of a pair before horizontal ones). Draws nothing.
+fn candidate_door_walls(rooms: &[Room]) -> Vec<Wall> {
     let mut walls = Vec::new();
     for i in 0..rooms.len() {
         for j in i + 1..rooms.len() {
@@ -448,13 +506,12 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
                     let (lo, hi) = (a[1].max(b[1]), a[3].min(b[3]));
                     if hi - lo >= 1.6 {
                         // Vertical wall at x; normal from i into j.
-                        walls.push((
-                            i,
-                            j,
-                            [x, lo],
-                            [x, hi],
-                            if flip { [-1.0, 0.0] } else { [1.0, 0.0] },
-                        ));
+                        walls.push(Wall {
+                            rooms: [i, j],
+                            start: [x, lo],
+                            end: [x, hi],
+                            normal: if flip { [-1.0, 0.0] } else { [1.0, 0.0] },
+                        });
                     }
                 }
             }
@@ -463,23 +520,29 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
                 if (yw - other).abs() < 1e-9 {
                     let (lo, hi) = (a[0].max(b[0]), a[2].min(b[2]));
                     if hi - lo >= 1.6 {
-                        walls.push((
-                            i,
-                            j,
-                            [lo, yw],
-                            [hi, yw],
-                            if flip { [0.0, -1.0] } else { [0.0, 1.0] },
-                        ));
+                        walls.push(Wall {
+                            rooms: [i, j],
+                            start: [lo, yw],
+                            end: [hi, yw],
+                            normal: if flip { [0.0, -1.0] } else { [0.0, 1.0] },
+                        });
                     }
                 }
             }
         }
     }
-    rng::shuffle(&mut rng, &mut walls);
-    let mut parent: Vec<usize> = (0..rooms.len()).collect();
+    walls
+}
+
+/// The walls that get a door: in shuffled order, every wall joining two not yet connected parts
+/// (a random spanning tree of the rooms, union–find), each other wall with probability 0.4;
+/// returned sorted by room pair (stable).
+fn choose_door_walls(rng: &mut ChaCha8Rng, mut walls: Vec<Wall>, num_rooms: usize) -> Vec<Wall> {
+    rng::shuffle(rng, &mut walls);
+    let mut parent: Vec<usize> = (0..num_rooms).collect();
     let mut chosen = Vec::new();
     for w in walls {
-        let (ri, rj) = (find(&mut parent, w.0), find(&mut parent, w.1));
+        let (ri, rj) = (find(&mut parent, w.rooms[0]), find(&mut parent, w.rooms[1]));
         if ri != rj {
             parent[ri] = rj;
             chosen.push(w);
@@ -487,15 +550,20 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
             chosen.push(w);
         }
     }
-    chosen.sort_by_key(|w| (w.0, w.1));
+    chosen.sort_by_key(|w| (w.rooms[0], w.rooms[1]));
+    chosen
+}
 
-    let rotation = rng::uniform(&mut rng, 0.0, TAU);
+/// The building with its rooms and a random world pose (rotation, offset within ±15 m, floor
+/// height within ±0.5 m); no doors, viewpoints or objects yet.
+fn place_building(rng: &mut ChaCha8Rng, scan: String, rooms: Vec<Room>) -> Building {
+    let rotation = rng::uniform(rng, 0.0, TAU);
     let offset = [
-        rng::uniform(&mut rng, -15.0, 15.0),
-        rng::uniform(&mut rng, -15.0, 15.0),
+        rng::uniform(rng, -15.0, 15.0),
+        rng::uniform(rng, -15.0, 15.0),
     ];
-    let floor_z = round_to(rng::uniform(&mut rng, -0.5, 0.5), 3);
-    let mut b = Building {
+    let floor_z = round_to(rng::uniform(rng, -0.5, 0.5), 3);
+    Building {
         scan,
         rooms,
         doors: Vec::new(),
@@ -505,151 +573,192 @@ pub fn generate_building(seed: u64, index: usize, taken_scans: &[String]) -> Bui
         rotation,
         offset,
         floor_z,
-    };
-
-    // Viewpoints: a jittered grid in every room, 4-neighbour edges plus some diagonals.
-    let mut edges: Vec<(usize, usize)> = Vec::new();
-    let mut room_vps: Vec<Vec<usize>> = vec![Vec::new(); b.rooms.len()];
-    for (ri, room) in b.rooms.iter().enumerate() {
-        let [x0, y0, x1, y1] = room.rect;
-        let gx = axis_points(x0 + WALL_MARGIN, x1 - WALL_MARGIN);
-        let gy = axis_points(y0 + WALL_MARGIN, y1 - WALL_MARGIN);
-        let base = b.viewpoints.len();
-        for (iy, &py) in gy.iter().enumerate() {
-            for (ix, &px) in gx.iter().enumerate() {
-                let local = [
-                    px + rng::uniform(&mut rng, -0.2, 0.2),
-                    py + rng::uniform(&mut rng, -0.2, 0.2),
-                ];
-                let id = base + iy * gx.len() + ix;
-                room_vps[ri].push(id);
-                b.viewpoints.push(Viewpoint {
-                    id: String::new(),
-                    local,
-                    position: [0.0; 3],
-                    yaw: 0.0,
-                    height: 0.0,
-                    rooms: vec![ri],
-                    door: None,
-                });
-                if ix > 0 {
-                    edges.push((id - 1, id));
-                }
-                if iy > 0 {
-                    edges.push((id - gx.len(), id));
-                    if ix > 0 && rng.random_bool(0.35) {
-                        edges.push((id - gx.len() - 1, id));
-                    }
-                    if ix + 1 < gx.len() && rng.random_bool(0.35) {
-                        edges.push((id - gx.len() + 1, id));
-                    }
-                }
-            }
-        }
     }
-    for (i, j, a, c, normal) in chosen {
-        let len = ((c[0] - a[0]).powi(2) + (c[1] - a[1]).powi(2)).sqrt();
-        let tangent = [(c[0] - a[0]) / len, (c[1] - a[1]) / len];
-        let t = rng::uniform(&mut rng, 0.7, len - 0.7);
-        let centre = [a[0] + t * tangent[0], a[1] + t * tangent[1]];
-        let vp = b.viewpoints.len();
-        b.viewpoints.push(Viewpoint {
-            id: String::new(),
-            local: centre,
-            position: [0.0; 3],
-            yaw: 0.0,
-            height: 0.0,
-            rooms: vec![i, j],
-            door: Some(b.doors.len()),
-        });
-        for r in [i, j] {
-            let mut near: Vec<(f64, usize)> = room_vps[r]
-                .iter()
-                .map(|&u| {
-                    let d = sub(b.viewpoints[u].local, centre);
-                    ((d[0] * d[0] + d[1] * d[1]).sqrt(), u)
-                })
-                .collect();
-            near.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
-            for (k, &(d, u)) in near.iter().enumerate().take(2) {
-                if k == 0 || d <= 2.6 {
-                    edges.push((u.min(vp), u.max(vp)));
-                }
-            }
-        }
-        b.doors.push(Door {
-            rooms: [i, j],
-            centre,
-            tangent,
-            normal,
-            viewpoint: vp,
-        });
-    }
-
-    // World poses (rounded the way Matterport files print them) and ids.
-    let ids: Vec<String> = (0..b.viewpoints.len())
-        .map(|_| rng::hex_id(&mut rng, 32))
-        .collect();
-    for (i, id) in ids.into_iter().enumerate() {
-        let w = b.to_world(b.viewpoints[i].local);
-        let height = round_to(CAMERA_HEIGHT + rng::uniform(&mut rng, -0.06, 0.06), 6);
-        let vp = &mut b.viewpoints[i];
-        vp.id = id;
-        vp.height = height;
-        vp.position = [
-            round_to(w[0], 5),
-            round_to(w[1], 5),
-            round_to(b.floor_z + height, 5),
-        ];
-        vp.yaw = rng::uniform(&mut rng, 0.0, TAU);
-    }
-    let n = b.viewpoints.len();
-    b.neighbors = vec![Vec::new(); n];
-    for (u, v) in edges {
-        if u != v && !b.neighbors[u].contains(&v) {
-            b.neighbors[u].push(v);
-            b.neighbors[v].push(u);
-        }
-    }
-    for l in &mut b.neighbors {
-        l.sort_unstable();
-    }
-
-    // Objects: 3–5 per room from its pool, away from viewpoints; a door object in every door.
-    for ri in 0..b.rooms.len() {
-        let room = b.rooms[ri].clone();
-        let mut pool: Vec<&str> = vocab::room_pool(room.kind).to_vec();
-        rng::shuffle(&mut rng, &mut pool);
-        let k = rng.random_range(3..=5usize).min(pool.len());
-        for name in pool.into_iter().take(k) {
-            let [x0, y0, x1, y1] = room.rect;
-            let mut local = [0.0; 2];
-            for _ in 0..20 {
-                local = [
-                    rng::uniform(&mut rng, x0 + 0.35, x1 - 0.35),
-                    rng::uniform(&mut rng, y0 + 0.35, y1 - 0.35),
-                ];
-                let clear = b.viewpoints.iter().all(|v| {
-                    let d = sub(v.local, local);
-                    d[0] * d[0] + d[1] * d[1] > 0.6 * 0.6
-                });
-                if clear {
-                    break;
-                }
-            }
-            let kind = vocab::object_index(name).unwrap_or(0);
-            b.objects.push(b.make_object(kind, local, vec![ri]));
-        }
-    }
-    for di in 0..b.doors.len() {
-        let d = b.doors[di].clone();
-        b.objects
-            .push(b.make_object(DOOR, d.centre, d.rooms.to_vec()));
-    }
-    b
 }
 
 impl Building {
+    /// Viewpoints: a jittered (±0.2 m) grid in every room, 0.7 m from the walls, with
+    /// 4-neighbour edges plus each diagonal with probability 0.35. Returns the viewpoints of each
+    /// room and the edges (ids and poses come later, in [`Self::assign_ids_and_poses`]).
+    fn add_grid_viewpoints(
+        &mut self,
+        rng: &mut ChaCha8Rng,
+    ) -> (Vec<Vec<usize>>, Vec<(usize, usize)>) {
+        let mut edges: Vec<(usize, usize)> = Vec::new();
+        let mut room_vps: Vec<Vec<usize>> = vec![Vec::new(); self.rooms.len()];
+        for (ri, room) in self.rooms.iter().enumerate() {
+            let [x0, y0, x1, y1] = room.rect;
+            let gx = axis_points(x0 + WALL_MARGIN, x1 - WALL_MARGIN);
+            let gy = axis_points(y0 + WALL_MARGIN, y1 - WALL_MARGIN);
+            let base = self.viewpoints.len();
+            for (iy, &py) in gy.iter().enumerate() {
+                for (ix, &px) in gx.iter().enumerate() {
+                    let local = [
+                        px + rng::uniform(rng, -0.2, 0.2),
+                        py + rng::uniform(rng, -0.2, 0.2),
+                    ];
+                    let id = base + iy * gx.len() + ix;
+                    room_vps[ri].push(id);
+                    self.viewpoints.push(Viewpoint {
+                        id: String::new(),
+                        local,
+                        position: [0.0; 3],
+                        yaw: 0.0,
+                        height: 0.0,
+                        rooms: vec![ri],
+                        door: None,
+                    });
+                    if ix > 0 {
+                        edges.push((id - 1, id));
+                    }
+                    if iy > 0 {
+                        edges.push((id - gx.len(), id));
+                        if ix > 0 && rng.random_bool(0.35) {
+                            edges.push((id - gx.len() - 1, id));
+                        }
+                        if ix + 1 < gx.len() && rng.random_bool(0.35) {
+                            edges.push((id - gx.len() + 1, id));
+                        }
+                    }
+                }
+            }
+        }
+        (room_vps, edges)
+    }
+
+    /// Doors: one per chosen wall, at a random point at least 0.7 m from its ends, with a
+    /// viewpoint standing in it; that viewpoint is joined, on each side, to the nearest grid
+    /// viewpoint of the room and to the second nearest if within 2.6 m (edges appended).
+    fn add_door_viewpoints(
+        &mut self,
+        rng: &mut ChaCha8Rng,
+        walls: Vec<Wall>,
+        room_vps: &[Vec<usize>],
+        edges: &mut Vec<(usize, usize)>,
+    ) {
+        for Wall {
+            rooms: [i, j],
+            start: a,
+            end: c,
+            normal,
+        } in walls
+        {
+            let len = ((c[0] - a[0]).powi(2) + (c[1] - a[1]).powi(2)).sqrt();
+            let tangent = [(c[0] - a[0]) / len, (c[1] - a[1]) / len];
+            let t = rng::uniform(rng, 0.7, len - 0.7);
+            let centre = [a[0] + t * tangent[0], a[1] + t * tangent[1]];
+            let vp = self.viewpoints.len();
+            self.viewpoints.push(Viewpoint {
+                id: String::new(),
+                local: centre,
+                position: [0.0; 3],
+                yaw: 0.0,
+                height: 0.0,
+                rooms: vec![i, j],
+                door: Some(self.doors.len()),
+            });
+            for r in [i, j] {
+                let mut near: Vec<(f64, usize)> = room_vps[r]
+                    .iter()
+                    .map(|&u| {
+                        let d = sub(self.viewpoints[u].local, centre);
+                        ((d[0] * d[0] + d[1] * d[1]).sqrt(), u)
+                    })
+                    .collect();
+                near.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+                for (k, &(d, u)) in near.iter().enumerate().take(2) {
+                    if k == 0 || d <= 2.6 {
+                        edges.push((u.min(vp), u.max(vp)));
+                    }
+                }
+            }
+            self.doors.push(Door {
+                rooms: [i, j],
+                centre,
+                tangent,
+                normal,
+                viewpoint: vp,
+            });
+        }
+    }
+
+    /// World poses (rounded the way Matterport files print them) and ids: first the 32-hex ids
+    /// of all viewpoints, then per viewpoint its camera height (1.5 ± 0.06 m) and yaw.
+    fn assign_ids_and_poses(&mut self, rng: &mut ChaCha8Rng) {
+        let ids: Vec<String> = (0..self.viewpoints.len())
+            .map(|_| rng::hex_id(rng, 32))
+            .collect();
+        for (i, id) in ids.into_iter().enumerate() {
+            let w = self.to_world(self.viewpoints[i].local);
+            let height = round_to(CAMERA_HEIGHT + rng::uniform(rng, -0.06, 0.06), 6);
+            let floor_z = self.floor_z;
+            let vp = &mut self.viewpoints[i];
+            vp.id = id;
+            vp.height = height;
+            vp.position = [
+                round_to(w[0], 5),
+                round_to(w[1], 5),
+                round_to(floor_z + height, 5),
+            ];
+            vp.yaw = rng::uniform(rng, 0.0, TAU);
+        }
+    }
+
+    /// Neighbour lists from the edges: undirected, self-loops and duplicates dropped, sorted.
+    /// Draws nothing.
+    fn connect(&mut self, edges: Vec<(usize, usize)>) {
+        self.neighbors = vec![Vec::new(); self.viewpoints.len()];
+        for (u, v) in edges {
+            if u != v && !self.neighbors[u].contains(&v) {
+                self.neighbors[u].push(v);
+                self.neighbors[v].push(u);
+            }
+        }
+        for l in &mut self.neighbors {
+            l.sort_unstable();
+        }
+    }
+
+    /// Objects: 3–5 per room from its pool (shuffled), each at a random spot 0.35 m from the
+    /// walls, redrawn up to 20 times to stay 0.6 m away from every viewpoint (the last draw is
+    /// kept otherwise).
+    fn add_room_objects(&mut self, rng: &mut ChaCha8Rng) {
+        for ri in 0..self.rooms.len() {
+            let room = self.rooms[ri].clone();
+            let mut pool: Vec<&str> = vocab::room_pool(room.kind).to_vec();
+            rng::shuffle(rng, &mut pool);
+            let k = rng.random_range(3..=5usize).min(pool.len());
+            for name in pool.into_iter().take(k) {
+                let [x0, y0, x1, y1] = room.rect;
+                let mut local = [0.0; 2];
+                for _ in 0..20 {
+                    local = [
+                        rng::uniform(rng, x0 + 0.35, x1 - 0.35),
+                        rng::uniform(rng, y0 + 0.35, y1 - 0.35),
+                    ];
+                    let clear = self.viewpoints.iter().all(|v| {
+                        let d = sub(v.local, local);
+                        d[0] * d[0] + d[1] * d[1] > 0.6 * 0.6
+                    });
+                    if clear {
+                        break;
+                    }
+                }
+                let kind = vocab::object_index(name).unwrap_or(0);
+                self.objects.push(self.make_object(kind, local, vec![ri]));
+            }
+        }
+    }
+
+    /// A door object at the centre of every door, in both of its rooms. Draws nothing.
+    fn add_door_objects(&mut self) {
+        for di in 0..self.doors.len() {
+            let d = self.doors[di].clone();
+            self.objects
+                .push(self.make_object(DOOR, d.centre, d.rooms.to_vec()));
+        }
+    }
+
     fn make_object(&self, kind: usize, local: [f64; 2], rooms: Vec<usize>) -> Object {
         let w = self.to_world(local);
         let z = self.floor_z + vocab::object_height(OBJECTS[kind]);
