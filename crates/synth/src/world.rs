@@ -127,13 +127,9 @@ pub fn wrap(a: f64) -> f64 {
     x
 }
 
-/// MatterSim heading (0 = +y, clockwise towards +x) and elevation from `a` to `b`.
-pub fn heading_elevation(a: [f64; 3], b: [f64; 3]) -> (f64, f64) {
-    let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-    let heading = d[0].atan2(d[1]).rem_euclid(TAU);
-    let elevation = d[2].atan2((d[0] * d[0] + d[1] * d[1]).sqrt());
-    (heading, elevation)
-}
+/// MatterSim heading (0 = +y, clockwise towards +x) and elevation from `a` to `b`: the graph
+/// crate's implementation, so synthetic and real candidates use the same angle math.
+pub use obvln_graph::heading_elevation;
 
 /// The discrete view (`k + 12 r`) a target at (heading, elevation) falls in — the closed form of
 /// MatterSim's discretised `make_candidate` pointId (data.md §2).
