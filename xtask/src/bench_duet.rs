@@ -1,4 +1,4 @@
-//! `cargo xtask bench duet-step`: one synthetic DUET training rollout at a given config (issue 4 §5).
+//! `cargo xtask bench duet-step`: one synthetic DUET training rollout at a given config.
 //!
 //! Language encoding of 44 tokens, then 6 steps of panorama (36 views, the first 4 navigable) and
 //! navigation (map of stop + (t+1) visited + 4 unvisited slots), cross-entropy on the fused logits
@@ -15,12 +15,13 @@ use burn::tensor::activation::log_softmax;
 use burn::tensor::{Bool, Device, Distribution, Int, Tensor, TensorData};
 use clap::Args;
 use obvln_duet::{DuetConfig, GlocalTextPathNavCMT, LanguageInput, NavigationInput, PanoramaInput};
+use obvln_vlnbert::DeviceSpec;
 
 #[derive(Args, Debug)]
 pub struct BenchDuetArgs {
-    /// flex (pure-Rust CPU), tch-cpu or tch-cuda[:N].
+    /// cpu (= flex, pure-Rust), tch-cpu or tch-cuda[:N].
     #[arg(long, default_value = "flex")]
-    pub device: String,
+    pub device: DeviceSpec,
     #[arg(long, default_value_t = 8)]
     pub batch: usize,
     /// Navigation steps per rollout.
@@ -59,10 +60,10 @@ fn rollout_loss(
     steps: usize,
     device: &Device,
 ) -> Result<Tensor<1>> {
-    let h = cfg.hidden_size;
+    let h = cfg.bert.hidden_size;
     // fixed pseudo-random token ids (Knuth's multiplicative hash), never [PAD]
     let ids: Vec<i64> = (0..(b * LT) as u64)
-        .map(|i| 1 + ((i.wrapping_mul(2_654_435_761) >> 7) % (cfg.vocab_size as u64 - 1)) as i64)
+        .map(|i| 1 + ((i.wrapping_mul(2_654_435_761) >> 7) % (cfg.bert.vocab_size as u64 - 1)) as i64)
         .collect();
     let txt_ids = int2(ids, [b, LT], device);
     let txt_masks = bool2(vec![true; b * LT], [b, LT], device);
@@ -159,7 +160,7 @@ fn first_param_value(model: &GlocalTextPathNavCMT) -> f32 {
 }
 
 pub fn run(a: BenchDuetArgs) -> Result<()> {
-    let device = obvln_duet::device_by_name(&a.device)?.autodiff();
+    let device = a.device.device()?.autodiff();
     let cfg = match a.preset.as_str() {
         "base" => DuetConfig::base(),
         "tiny" => DuetConfig::tiny(),

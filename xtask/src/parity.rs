@@ -1,23 +1,48 @@
-//! `cargo xtask parity duet --dir D [--device flex|tch-cpu|tch-cuda]`: run the official-weights
-//! chain on a fixture directory, write `D/outputs.safetensors` (or `--out`), and compare with a
-//! reference outputs file when present.
+//! `cargo xtask parity <model> --dir D [--device cpu|tch-cpu|tch-cuda[:N]]`: run the
+//! official-weights chain of `model` on a fixture directory, write `D/outputs.safetensors` (or
+//! `--out`), and compare with a reference outputs file when present.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use clap::Args;
-use obvln_duet::parity::{compare_all, run_fixture, safetensors_bytes};
+use clap::{Args, ValueEnum};
+use obvln_vlnbert::DeviceSpec;
+use obvln_vlnbert::parity::{NamedOutputs, compare_outputs, is_our_output, safetensors_bytes};
+
+/// Models with parity fixtures.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ParityModel {
+    /// DUET (`GlocalTextPathNavCMT`): language → panorama → navigation.
+    Duet,
+}
+
+impl ParityModel {
+    /// Runs the fixture in `dir`; returns the outputs and the names to compare.
+    fn run(
+        self,
+        dir: &Path,
+        device: &burn::tensor::Device,
+    ) -> anyhow::Result<(NamedOutputs, &'static [&'static str])> {
+        match self {
+            Self::Duet => {
+                let (_, outs) = obvln_duet::parity::run_fixture(dir, device)?;
+                Ok((outs, &obvln_duet::parity::OUTPUT_NAMES))
+            }
+        }
+    }
+}
 
 #[derive(Args, Debug)]
 pub struct ParityArgs {
-    /// Model family (only `duet`).
-    pub model: String,
+    /// Model family.
+    #[arg(value_enum)]
+    pub model: ParityModel,
     /// Fixture directory with config.json, weights.safetensors, inputs.safetensors.
     #[arg(long)]
     pub dir: PathBuf,
-    /// Device: flex, tch-cpu, tch-cuda[:N].
+    /// Device: cpu (= flex), tch-cpu, tch-cuda[:N].
     #[arg(long, default_value = "flex")]
-    pub device: String,
+    pub device: DeviceSpec,
     /// Where to write our outputs (default D/outputs.safetensors; if D/outputs.safetensors is a
     /// reference (not written by us), ours goes to D/outputs.ours.safetensors).
     #[arg(long)]
@@ -28,14 +53,13 @@ pub struct ParityArgs {
 }
 
 pub fn run(args: ParityArgs) -> anyhow::Result<()> {
-    if args.model != "duet" {
-        bail!("unknown model `{}` (only `duet`)", args.model);
-    }
-    let device = obvln_duet::device_by_name(&args.device)?;
-    let (_, outs) = run_fixture(&args.dir, &device)
+    let device = args.device.device()?;
+    let (outs, names) = args
+        .model
+        .run(&args.dir, &device)
         .with_context(|| format!("running {}", args.dir.display()))?;
     let reference = args.dir.join("outputs.safetensors");
-    let has_reference = reference.is_file() && !obvln_duet::parity::is_our_output(&reference);
+    let has_reference = reference.is_file() && !is_our_output(&reference);
     let out = args.out.clone().unwrap_or_else(|| {
         if has_reference {
             args.dir.join("outputs.ours.safetensors")
@@ -47,7 +71,7 @@ pub fn run(args: ParityArgs) -> anyhow::Result<()> {
     obvln_io::atomic_write_bytes(&out, &bytes)?;
     println!("wrote {}", out.display());
     if has_reference && out != reference {
-        let errs = compare_all(&outs, &reference)?;
+        let errs = compare_outputs(&outs, &reference, names)?;
         let mut ok = true;
         for e in &errs {
             let pass = e.passes(args.tol);

@@ -46,19 +46,19 @@ pub fn model_config(cfg: &Config, vocab_size: usize, feature_dim: usize) -> Duet
         "tiny" => DuetConfig::tiny(),
         _ => DuetConfig::base(),
     };
-    m.vocab_size = vocab_size;
+    m.bert.vocab_size = vocab_size;
     m.image_feat_size = feature_dim;
-    m.max_position_embeddings = m.max_position_embeddings.max(cfg.data.max_instr_len);
+    m.bert.max_position_embeddings = m.bert.max_position_embeddings.max(cfg.data.max_instr_len);
     m.max_action_steps = m.max_action_steps.max(cfg.agent.max_action_len + 1);
     let o = &cfg.model;
     if let Some(v) = o.hidden_size {
-        m.hidden_size = v;
+        m.bert.hidden_size = v;
     }
     if let Some(v) = o.num_attention_heads {
-        m.num_attention_heads = v;
+        m.bert.num_attention_heads = v;
     }
     if let Some(v) = o.intermediate_size {
-        m.intermediate_size = v;
+        m.bert.intermediate_size = v;
     }
     if let Some(v) = o.num_l_layers {
         m.num_l_layers = v;
@@ -73,8 +73,8 @@ pub fn model_config(cfg: &Config, vocab_size: usize, feature_dim: usize) -> Duet
         m.feat_dropout = v;
     }
     if let Some(v) = o.dropout {
-        m.hidden_dropout_prob = v;
-        m.attention_probs_dropout_prob = v;
+        m.bert.hidden_dropout_prob = v;
+        m.bert.attention_probs_dropout_prob = v;
     }
     m
 }

@@ -1,6 +1,8 @@
-//! Model configuration (`get_vlnbert_models` in map_nav_src/models/vlnbert_init.py).
+//! Model configuration (`get_vlnbert_models` in
+//! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vlnbert_init.py>).
 
 use burn::config::Config;
+use obvln_vlnbert::BertConfig;
 use serde::Deserialize;
 
 use crate::DuetError;
@@ -8,27 +10,10 @@ use crate::DuetError;
 /// Configuration of [`crate::GlocalTextPathNavCMT`]; every size is configurable.
 #[derive(Config, Debug, PartialEq)]
 pub struct DuetConfig {
-    /// Hidden width D.
-    #[config(default = 768)]
-    pub hidden_size: usize,
-    /// Attention heads (D must be divisible by it).
-    #[config(default = 12)]
-    pub num_attention_heads: usize,
-    /// FFN width.
-    #[config(default = 3072)]
-    pub intermediate_size: usize,
-    /// Word-embedding rows.
-    #[config(default = 30522)]
-    pub vocab_size: usize,
-    /// Text position-embedding rows.
-    #[config(default = 512)]
-    pub max_position_embeddings: usize,
-    /// Token-type rows (0 text, 1 panorama).
-    #[config(default = 2)]
-    pub type_vocab_size: usize,
-    /// Epsilon of every BERT-style LayerNorm (the pano-layer norms use 1e-5).
-    #[config(default = 1e-12)]
-    pub layer_norm_eps: f64,
+    /// Sizes of the BERT blocks (hidden width, heads, FFN width, tables, LayerNorm eps of the
+    /// BERT-style norms, dropouts, init std); the pano-layer norms use 1e-5.
+    #[config(default = "BertConfig::new()")]
+    pub bert: BertConfig,
     /// Raw view feature width.
     #[config(default = 768)]
     pub image_feat_size: usize,
@@ -53,22 +38,14 @@ pub struct DuetConfig {
     /// Rows of the global step-id embedding.
     #[config(default = 100)]
     pub max_action_steps: usize,
-    /// Dropout of hidden states.
-    #[config(default = 0.1)]
-    pub hidden_dropout_prob: f64,
-    /// Dropout of attention probabilities.
-    #[config(default = 0.1)]
-    pub attention_probs_dropout_prob: f64,
     /// Dropout on raw view features at the panorama input (`VLNBert` wrapper, `--feat_dropout`).
     #[config(default = 0.4)]
     pub feat_dropout: f64,
-    /// Std of the normal init of linears/embeddings (spec §2.4).
-    #[config(default = 0.02)]
-    pub initializer_range: f64,
 }
 
 impl DuetConfig {
-    /// Official R2R fine-tuning configuration (spec §1.1).
+    /// Official R2R fine-tuning configuration (`map_nav_src/r2r/parser.py` and `vlnbert_init.py`
+    /// at <https://github.com/cshizhe/VLN-DUET/tree/93e8b23/map_nav_src>).
     pub fn base() -> Self {
         Self::new()
     }
@@ -76,11 +53,14 @@ impl DuetConfig {
     /// Small configuration for CPU tests and demos.
     pub fn tiny() -> Self {
         Self::new()
-            .with_hidden_size(64)
-            .with_num_attention_heads(2)
-            .with_intermediate_size(128)
-            .with_vocab_size(200)
-            .with_max_position_embeddings(64)
+            .with_bert(
+                BertConfig::new()
+                    .with_hidden_size(64)
+                    .with_num_attention_heads(2)
+                    .with_intermediate_size(128)
+                    .with_vocab_size(200)
+                    .with_max_position_embeddings(64),
+            )
             .with_image_feat_size(32)
             .with_num_l_layers(1)
             .with_num_pano_layers(1)
@@ -90,47 +70,65 @@ impl DuetConfig {
 
     /// Head width D / heads.
     pub fn head_dim(&self) -> usize {
-        self.hidden_size / self.num_attention_heads
+        self.bert.head_dim()
     }
 
     /// Checks sizes that the forward pass relies on.
     pub fn validate(&self) -> Result<(), DuetError> {
-        if self.num_attention_heads == 0
-            || !self.hidden_size.is_multiple_of(self.num_attention_heads)
-        {
-            return Err(DuetError::Config(format!(
-                "hidden_size {} is not a multiple of num_attention_heads {}",
-                self.hidden_size, self.num_attention_heads
-            )));
-        }
-        if self.type_vocab_size < 2 {
-            return Err(DuetError::Config(format!(
-                "type_vocab_size {} < 2 (panorama tokens use row 1)",
-                self.type_vocab_size
-            )));
+        self.bert.validate().map_err(|e| match e {
+            obvln_vlnbert::VlnBertError::Config { key, problem } => {
+                DuetError::Config { key, problem }
+            }
+            other => other.into(),
+        })?;
+        if self.bert.type_vocab_size < 2 {
+            return Err(DuetError::Config {
+                key: "type_vocab_size".into(),
+                problem: format!(
+                    "{} < 2 (panorama tokens use row 1)",
+                    self.bert.type_vocab_size
+                ),
+            });
         }
         Ok(())
     }
 
-    /// Reads a parity `config.json` (keys named as the official config; missing keys keep the
-    /// `base` values, unknown keys are ignored).
+    /// Reads a parity `config.json` (keys named as the official config, flat; missing keys keep
+    /// the `base` values, unknown keys are ignored). The serialised form of this struct (the
+    /// checkpoints' `model_config.json`, with the BERT sizes under `bert`) reads the same.
     pub fn from_json_file(path: &std::path::Path) -> Result<Self, DuetError> {
-        let text = std::fs::read_to_string(path).map_err(|e| DuetError::io(path, e))?;
+        let text = std::fs::read_to_string(path).map_err(|e| obvln_vlnbert::VlnBertError::io(path, e))?;
         Self::from_json_str(&text).map_err(|e| match e {
-            DuetError::Config(msg) => DuetError::Config(format!("{}: {msg}", path.display())),
+            DuetError::Config { key, problem } => DuetError::Config {
+                key,
+                problem: format!("{}: {problem}", path.display()),
+            },
             other => other,
         })
     }
 
     /// See [`DuetConfig::from_json_file`].
     pub fn from_json_str(text: &str) -> Result<Self, DuetError> {
-        let j: OfficialConfigJson =
-            serde_json::from_str(text).map_err(|e| DuetError::Config(e.to_string()))?;
+        let json_err = |e: serde_json::Error| DuetError::Config {
+            key: "(json)".into(),
+            problem: e.to_string(),
+        };
+        let mut value: serde_json::Value = serde_json::from_str(text).map_err(json_err)?;
+        // nested form: lift the `bert` object's keys to the top level (top-level keys win)
+        if let Some(obj) = value.as_object_mut()
+            && let Some(serde_json::Value::Object(bert)) = obj.remove("bert")
+        {
+            for (k, v) in bert {
+                obj.entry(k).or_insert(v);
+            }
+        }
+        let j: OfficialConfigJson = serde_json::from_value(value).map_err(json_err)?;
         let mut c = Self::base();
         macro_rules! set {
-            ($($f:ident),*) => { $( if let Some(v) = j.$f { c.$f = v; } )* };
+            ($dst:expr; $($f:ident),*) => { $( if let Some(v) = j.$f { $dst.$f = v; } )* };
         }
         set!(
+            c.bert;
             hidden_size,
             num_attention_heads,
             intermediate_size,
@@ -138,6 +136,12 @@ impl DuetConfig {
             max_position_embeddings,
             type_vocab_size,
             layer_norm_eps,
+            hidden_dropout_prob,
+            attention_probs_dropout_prob,
+            initializer_range
+        );
+        set!(
+            c;
             image_feat_size,
             angle_feat_size,
             num_l_layers,
@@ -146,10 +150,7 @@ impl DuetConfig {
             graph_sprels,
             glocal_fuse,
             max_action_steps,
-            hidden_dropout_prob,
-            attention_probs_dropout_prob,
-            feat_dropout,
-            initializer_range
+            feat_dropout
         );
         c.validate()?;
         Ok(c)

@@ -1,11 +1,11 @@
-//! `GlobalMapEncoder` (map_nav_src/models/vilmodel.py).
+//! `GlobalMapEncoder` of <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py>.
 
 use burn::module::Module;
 use burn::nn::{Embedding, Linear};
 use burn::tensor::{Device, Tensor};
 
 use crate::DuetConfig;
-use crate::init;
+use obvln_vlnbert::init;
 use crate::local_encoder::PosEmbeddings;
 use crate::lxrt::CrossmodalEncoder;
 
@@ -24,15 +24,15 @@ impl GlobalMapEncoder {
             gmap_pos_embeddings: PosEmbeddings::new(c.angle_feat_size + 3, c, device),
             gmap_step_embeddings: init::embedding(
                 c.max_action_steps,
-                c.hidden_size,
-                c.initializer_range,
+                c.bert.hidden_size,
+                c.bert.initializer_range,
                 None,
                 device,
             ),
             encoder: CrossmodalEncoder::new(c, device),
             sprel_linear: c
                 .graph_sprels
-                .then(|| init::linear(1, 1, c.initializer_range, device)),
+                .then(|| init::linear(1, 1, c.bert.initializer_range, device)),
         }
     }
 

@@ -1,4 +1,4 @@
-//! `ClsPrediction` (map_nav_src/models/vilmodel.py).
+//! `ClsPrediction` of <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py>.
 
 use burn::module::Module;
 use burn::nn::{LayerNorm, Linear};
@@ -6,7 +6,7 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
 use crate::DuetConfig;
-use crate::init;
+use obvln_vlnbert::init;
 
 /// `nn.Sequential(Linear(in, D), ReLU, LayerNorm(D, 1e-12), Linear(D, 1))`;
 /// fields `l0`, `l2`, `l3` are the official `0`, `2`, `3`.
@@ -25,7 +25,7 @@ pub struct ClsPrediction {
 
 impl ClsPrediction {
     pub fn new(input_size: usize, c: &DuetConfig, device: &Device) -> Self {
-        let (d, std) = (c.hidden_size, c.initializer_range);
+        let (d, std) = (c.bert.hidden_size, c.bert.initializer_range);
         Self {
             net: ClsNet {
                 l0: init::linear(input_size, d, std, device),

@@ -1,11 +1,12 @@
-//! `ImageEmbeddings` (map_nav_src/models/vilmodel.py), used by `forward_panorama_per_step`.
+//! `ImageEmbeddings` of <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py>,
+//! used by `forward_panorama_per_step`.
 
 use burn::module::Module;
 use burn::nn::{Dropout, Embedding, LayerNorm, Linear};
 use burn::tensor::{Bool, Device, Int, Tensor};
 
 use crate::DuetConfig;
-use crate::init;
+use obvln_vlnbert::init;
 use crate::pano_encoder::TransformerEncoder;
 
 /// Image/location/nav-type embeddings and the panorama encoder (no object branch: obj_feat_size 0).
@@ -23,7 +24,7 @@ pub struct ImageEmbeddings {
 
 impl ImageEmbeddings {
     pub fn new(c: &DuetConfig, device: &Device) -> Self {
-        let (d, std) = (c.hidden_size, c.initializer_range);
+        let (d, std) = (c.bert.hidden_size, c.bert.initializer_range);
         Self {
             img_linear: init::linear(c.image_feat_size, d, std, device),
             img_layer_norm: init::layer_norm(d, 1e-12, device),
@@ -31,12 +32,13 @@ impl ImageEmbeddings {
             loc_layer_norm: init::layer_norm(d, 1e-12, device),
             nav_type_embedding: init::embedding(3, d, std, None, device),
             layer_norm: init::layer_norm(d, 1e-12, device),
-            dropout: init::dropout(c.hidden_dropout_prob),
+            dropout: init::dropout(c.bert.hidden_dropout_prob),
             pano_encoder: (c.num_pano_layers > 0).then(|| TransformerEncoder::new(c, device)),
         }
     }
 
-    /// Steps 2–3 of spec §3.3; `type_row` is `token_type_embeddings[1]` as `[1, 1, D]`;
+    /// Image + location + nav-type + token-type embedding, LayerNorm, dropout, then the panorama
+    /// encoder (`forward_panorama_per_step`); `type_row` is `token_type_embeddings[1]` as `[1, 1, D]`;
     /// `pano_masks` true = valid token.
     pub fn forward(
         &self,

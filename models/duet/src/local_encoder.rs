@@ -1,11 +1,11 @@
-//! `LocalVPEncoder` (map_nav_src/models/vilmodel.py).
+//! `LocalVPEncoder` of <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py>.
 
 use burn::module::Module;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Tensor};
 
 use crate::DuetConfig;
-use crate::init;
+use obvln_vlnbert::init;
 use crate::lxrt::CrossmodalEncoder;
 
 /// `nn.Sequential(Linear(d_in, D), LayerNorm(D, 1e-12))`; fields `l0`/`l1` are the official `0`/`1`.
@@ -18,8 +18,8 @@ pub struct PosEmbeddings {
 impl PosEmbeddings {
     pub fn new(d_in: usize, c: &DuetConfig, device: &Device) -> Self {
         Self {
-            l0: init::linear(d_in, c.hidden_size, c.initializer_range, device),
-            l1: init::layer_norm(c.hidden_size, 1e-12, device),
+            l0: init::linear(d_in, c.bert.hidden_size, c.bert.initializer_range, device),
+            l1: init::layer_norm(c.bert.hidden_size, 1e-12, device),
         }
     }
 

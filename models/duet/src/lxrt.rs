@@ -1,34 +1,15 @@
-//! `BertXAttention`, `GraphLXRTXLayer` (fine-tune form, visual stream only), `CrossmodalEncoder`.
+//! `GraphLXRTXLayer` (fine-tune form, visual stream only) and `CrossmodalEncoder` of
+//! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py>, built from the
+//! shared BERT blocks.
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
-
-use crate::DuetConfig;
-use crate::bert_layer::{
-    BertAttention, BertIntermediate, BertOutput, BertSelfAttention, BertSelfOutput, KeyValue,
+use obvln_vlnbert::{
+    BertAttention, BertAttentionConfig, BertIntermediate, BertIntermediateConfig, BertOutput,
+    BertSelfOutputConfig, BertXAttention, BertXAttentionConfig, KeyValue,
 };
 
-/// Cross-attention (queries visual, keys/values text) + output block.
-#[derive(Module, Debug)]
-pub struct BertXAttention {
-    pub att: BertSelfAttention,
-    pub output: BertSelfOutput,
-}
-
-impl BertXAttention {
-    pub fn new(c: &DuetConfig, device: &Device) -> Self {
-        Self {
-            att: BertSelfAttention::new(c, device),
-            output: BertSelfOutput::new(c.hidden_size, c, device),
-        }
-    }
-
-    /// `ctx` = the text's keys/values for this layer ([`BertSelfAttention::context`]).
-    pub fn forward(&self, x: Tensor<3>, ctx: KeyValue, ctx_mask: Tensor<4>) -> Tensor<3> {
-        let o = self.att.attend(x.clone(), ctx, Some(ctx_mask));
-        self.output.forward(o, x)
-    }
-}
+use crate::DuetConfig;
 
 /// `GraphLXRTXLayer.forward`: cross-attn → self-attn (mask + sprels) → FFN.
 #[derive(Module, Debug)]
@@ -41,11 +22,12 @@ pub struct GraphLXRTXLayer {
 
 impl GraphLXRTXLayer {
     pub fn new(c: &DuetConfig, device: &Device) -> Self {
+        let bert = &c.bert;
         Self {
-            visn_self_att: BertAttention::new(c, device),
-            visn_inter: BertIntermediate::new(c, device),
-            visn_output: BertSelfOutput::new(c.intermediate_size, c, device),
-            visual_attention: BertXAttention::new(c, device),
+            visn_self_att: BertAttentionConfig::new(bert.clone()).init(device),
+            visn_inter: BertIntermediateConfig::new(bert.clone()).init(device),
+            visn_output: BertSelfOutputConfig::bert_output(bert.clone()).init(device),
+            visual_attention: BertXAttentionConfig::new(bert.clone()).init(device),
         }
     }
 
@@ -58,7 +40,7 @@ impl GraphLXRTXLayer {
         visn: Tensor<3>,
         visn_mask: Tensor<4>,
     ) -> Tensor<3> {
-        let v1 = self.visual_attention.forward(visn, lang, lang_mask);
+        let v1 = self.visual_attention.attend(visn, lang, Some(lang_mask));
         let v2 = self.visn_self_att.forward(v1, Some(visn_mask));
         self.visn_output
             .forward(self.visn_inter.forward(v2.clone()), v2)

@@ -1,4 +1,5 @@
-//! `GlocalTextPathNavCMT` (map_nav_src/models/vilmodel.py) and its three modes.
+//! `GlocalTextPathNavCMT` and its three modes:
+//! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py>.
 
 use std::collections::{HashMap, HashSet};
 
@@ -7,12 +8,13 @@ use burn::nn::Dropout;
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 
-use crate::bert_layer::{KeyValue, LanguageEncoder};
-use crate::embeddings::BertEmbeddings;
+use obvln_vlnbert::{
+    BertEmbeddings, BertEmbeddingsConfig, BertEncoderConfig, KeyValue, LanguageEncoder, init,
+};
+
 use crate::global_encoder::GlobalMapEncoder;
 use crate::heads::ClsPrediction;
 use crate::image_embeddings::ImageEmbeddings;
-use crate::init;
 use crate::local_encoder::LocalVPEncoder;
 use crate::{DuetConfig, DuetError};
 
@@ -54,7 +56,8 @@ pub struct TextContext {
     pub local: Vec<KeyValue>,
 }
 
-/// Mode `navigation` input (one step), as built by the agent (spec §4.5).
+/// Mode `navigation` input (one step), as built by the agent (`NavMapAgent` in
+/// <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/agent.py>).
 #[derive(Debug, Clone)]
 pub struct NavigationInput {
     pub txt_embeds: Tensor<3>,
@@ -97,7 +100,7 @@ pub struct NavigationOutput {
     pub global_logits: Tensor<2>,
     /// `[B, Lv]`.
     pub local_logits: Tensor<2>,
-    /// `[B, Lg]`: global + local scattered onto map slots (spec §3.4 step 8).
+    /// `[B, Lg]`: global + local scattered onto map slots ([`FusePlan`]).
     pub fused_logits: Tensor<2>,
 }
 
@@ -117,12 +120,13 @@ pub struct GlocalTextPathNavCMT {
 }
 
 impl DuetConfig {
-    /// Builds the model with spec §2.4 initialisation (seed the device for reproducibility).
+    /// Builds the model with `BertPreTrainedModel._init_weights` initialisation (seed the device
+    /// for reproducibility: parameters are drawn in field order).
     pub fn init(&self, device: &Device) -> GlocalTextPathNavCMT {
-        let d = self.hidden_size;
+        let d = self.bert.hidden_size;
         GlocalTextPathNavCMT {
-            embeddings: BertEmbeddings::new(self, device),
-            lang_encoder: LanguageEncoder::new(self, device),
+            embeddings: BertEmbeddingsConfig::new(self.bert.clone()).init(device),
+            lang_encoder: BertEncoderConfig::new(self.bert.clone(), self.num_l_layers).init(device),
             img_embeddings: ImageEmbeddings::new(self, device),
             local_encoder: LocalVPEncoder::new(self, device),
             global_encoder: GlobalMapEncoder::new(self, device),
@@ -141,17 +145,18 @@ impl GlocalTextPathNavCMT {
     pub fn language(&self, input: LanguageInput) -> Tensor<3> {
         let e = self.embeddings.forward(input.txt_ids);
         self.lang_encoder
-            .forward(e, init::extend_neg_masks(input.txt_masks))
+            .forward(e, Some(init::extend_neg_masks(input.txt_masks)))
     }
 
     /// Mode `panorama` (`VLNBert` feature dropout + `forward_panorama_per_step`).
     pub fn panorama(&self, input: PanoramaInput) -> Result<PanoramaOutput, DuetError> {
         let [b, lp, _] = input.view_img_fts.dims();
         if input.view_lens.len() != b || input.view_lens.iter().any(|&n| n > lp) {
-            return Err(DuetError::Shape(format!(
-                "view_lens {:?} does not fit view_img_fts [{b}, {lp}, _]",
-                input.view_lens
-            )));
+            return Err(DuetError::Shape {
+                what: "view_lens".into(),
+                expected: format!("{b} lengths ≤ {lp} (view_img_fts [{b}, {lp}, _])"),
+                got: format!("{:?}", input.view_lens),
+            });
         }
         let device = input.view_img_fts.device();
         let pano_masks = init::seq_masks(&input.view_lens, lp, &device);
@@ -183,11 +188,15 @@ impl GlocalTextPathNavCMT {
         let [b, lg, d] = input.gmap_img_embeds.dims();
         let [bv, lv, _] = input.vp_img_embeds.dims();
         if bv != b || input.gmap_vpids.len() != b || input.vp_cand_vpids.len() != b {
-            return Err(DuetError::Shape(format!(
-                "batch sizes differ: gmap {b}, vp {bv}, gmap_vpids {}, vp_cand_vpids {}",
-                input.gmap_vpids.len(),
-                input.vp_cand_vpids.len()
-            )));
+            return Err(DuetError::Shape {
+                what: "navigation batch (vp_img_embeds, gmap_vpids, vp_cand_vpids)".into(),
+                expected: format!("batch {b} of gmap_img_embeds"),
+                got: format!(
+                    "vp {bv}, gmap_vpids {}, vp_cand_vpids {}",
+                    input.gmap_vpids.len(),
+                    input.vp_cand_vpids.len()
+                ),
+            });
         }
         let device = input.gmap_img_embeds.device();
         let ext_txt = init::extend_neg_masks(input.txt_masks);
@@ -264,7 +273,10 @@ impl GlocalTextPathNavCMT {
     }
 }
 
-/// Index plan of the local→global logit scatter (spec §3.4 step 8), built on the host.
+/// Index plan of the local→global logit scatter (the `fused_logits` loop of
+/// `GlocalTextPathNavCMT.forward_navigation_per_step` in
+/// <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py>), built on the
+/// host.
 ///
 /// With `ext = [local | 0 | bw]` (`[B, Lv + 2]`), `fused = global + gather(ext, add_idx)` and
 /// `bw = sum(gather([local | 0], bw_idx))`: pure gathers, so gradients flow and −inf propagates

@@ -1,13 +1,14 @@
-//! DETR-style pre-norm `TransformerEncoder` of the panorama (map_nav_src/models/transformer.py),
-//! with `torch.nn.MultiheadAttention` parameters kept packed (`in_proj_weight`, `in_proj_bias`).
+//! DETR-style pre-norm `TransformerEncoder` of the panorama
+//! (<https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/transformer.py>), with
+//! `torch.nn.MultiheadAttention` parameters kept packed (`in_proj_weight`, `in_proj_bias`).
 
 use burn::module::{Module, Param};
 use burn::nn::{Dropout, LayerNorm, Linear};
-use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::activation::softmax;
 use burn::tensor::{Bool, Device, Tensor};
 
 use crate::DuetConfig;
-use crate::init;
+use obvln_vlnbert::{gelu, init};
 
 /// Epsilon of `norm1`/`norm2` (`nn.LayerNorm` default).
 pub const PANO_LAYER_EPS: f64 = 1e-5;
@@ -25,13 +26,13 @@ pub struct MultiheadAttention {
 
 impl MultiheadAttention {
     pub fn new(c: &DuetConfig, device: &Device) -> Self {
-        let d = c.hidden_size;
+        let d = c.bert.hidden_size;
         Self {
             in_proj_weight: Param::from_tensor(init::xavier_uniform(3 * d, d, device)),
             in_proj_bias: Param::from_tensor(Tensor::zeros([3 * d], device)),
-            out_proj: init::linear(d, d, c.initializer_range, device),
-            dropout: init::dropout(c.attention_probs_dropout_prob),
-            num_heads: c.num_attention_heads,
+            out_proj: init::linear(d, d, c.bert.initializer_range, device),
+            dropout: init::dropout(c.bert.attention_probs_dropout_prob),
+            num_heads: c.bert.num_attention_heads,
         }
     }
 
@@ -79,16 +80,16 @@ pub struct TransformerEncoderLayer {
 
 impl TransformerEncoderLayer {
     pub fn new(c: &DuetConfig, device: &Device) -> Self {
-        let (d, std) = (c.hidden_size, c.initializer_range);
+        let (d, std) = (c.bert.hidden_size, c.bert.initializer_range);
         Self {
             self_attn: MultiheadAttention::new(c, device),
-            linear1: init::linear(d, c.intermediate_size, std, device),
-            linear2: init::linear(c.intermediate_size, d, std, device),
+            linear1: init::linear(d, c.bert.intermediate_size, std, device),
+            linear2: init::linear(c.bert.intermediate_size, d, std, device),
             norm1: init::layer_norm(d, PANO_LAYER_EPS, device),
             norm2: init::layer_norm(d, PANO_LAYER_EPS, device),
-            dropout: init::dropout(c.hidden_dropout_prob),
-            dropout1: init::dropout(c.hidden_dropout_prob),
-            dropout2: init::dropout(c.hidden_dropout_prob),
+            dropout: init::dropout(c.bert.hidden_dropout_prob),
+            dropout1: init::dropout(c.bert.hidden_dropout_prob),
+            dropout2: init::dropout(c.bert.hidden_dropout_prob),
         }
     }
 
@@ -117,7 +118,7 @@ impl TransformerEncoder {
             layers: (0..c.num_pano_layers)
                 .map(|_| TransformerEncoderLayer::new(c, device))
                 .collect(),
-            norm: init::layer_norm(c.hidden_size, 1e-12, device),
+            norm: init::layer_norm(c.bert.hidden_size, 1e-12, device),
         }
     }
 

@@ -3,9 +3,8 @@
 use burn::module::Param;
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 use obvln_duet::pano_encoder::MultiheadAttention;
-use obvln_duet::{
-    DuetConfig, FusePlan, LanguageInput, NavigationInput, PanoramaInput, test_devices,
-};
+use obvln_duet::{DuetConfig, FusePlan, LanguageInput, NavigationInput, PanoramaInput};
+use obvln_vlnbert::test_devices;
 
 const NINF: f32 = f32::NEG_INFINITY;
 
@@ -13,7 +12,7 @@ fn t2(v: Vec<f32>, s: [usize; 2], d: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(v, s), d)
 }
 
-/// Spec §3.4 step 8 on a hand example: visited nodes 10, 11; candidates 11 (visited, backtrack),
+/// The official `fused_logits` scatter on a hand example: visited nodes 10, 11; candidates 11 (visited, backtrack),
 /// 12, 10 (visited), 13; node 14 only reachable by backtracking; slot 6 is padding.
 #[test]
 fn fused_logits_follow_the_official_scatter() {
@@ -87,9 +86,9 @@ fn fused_logits_are_differentiable() {
 /// scores = x xᵀ/√2; key padding gives −inf.
 #[test]
 fn pano_attention_matches_hand_computation() {
-    let c = DuetConfig::tiny()
-        .with_hidden_size(2)
-        .with_num_attention_heads(1);
+    let mut c = DuetConfig::tiny();
+    c.bert.hidden_size = 2;
+    c.bert.num_attention_heads = 1;
     for (name, device) in test_devices() {
         let mut mha = MultiheadAttention::new(&c, &device);
         let eye = [1.0f32, 0.0, 0.0, 1.0];
@@ -163,7 +162,7 @@ fn navigation_masks_logits_as_the_reference() {
     for (name, device) in test_devices() {
         device.seed(9);
         let model = c.init(&device);
-        let (b, lt, lp, d) = (2usize, 5usize, 4usize, c.hidden_size);
+        let (b, lt, lp, d) = (2usize, 5usize, 4usize, c.bert.hidden_size);
         let txt_masks = Tensor::<2, Bool>::from_data(
             TensorData::new(
                 (0..b * lt)

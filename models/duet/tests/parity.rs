@@ -3,8 +3,9 @@
 
 use std::path::PathBuf;
 
-use obvln_duet::parity::{OUTPUT_NAMES, compare_all, run_fixture};
-use obvln_duet::test_devices;
+use obvln_duet::parity::{OUTPUT_NAMES, run_fixture};
+use obvln_vlnbert::parity::compare_outputs;
+use obvln_vlnbert::test_devices;
 
 /// This package's directory, read at run time (cargo sets it for tests): a test binary reused
 /// from a shared target dir built in another checkout must still read this checkout's fixtures.
@@ -43,7 +44,8 @@ fn all_fixtures_match_the_official_model() {
         for (backend, device) in test_devices() {
             let (_, outs) =
                 run_fixture(dir, &device).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
-            let errs = compare_all(&outs, &dir.join("outputs.safetensors")).unwrap();
+            let errs =
+                compare_outputs(&outs, &dir.join("outputs.safetensors"), &OUTPUT_NAMES).unwrap();
             assert_eq!(errs.len(), OUTPUT_NAMES.len());
             for e in errs {
                 eprintln!(
@@ -71,8 +73,8 @@ fn all_fixtures_match_the_official_model() {
 /// backtrack candidate; values from a fixed LCG.
 fn synthetic_inputs(
     c: &obvln_duet::DuetConfig,
-) -> std::collections::BTreeMap<String, obvln_duet::parity::HostTensor> {
-    use obvln_duet::parity::HostTensor;
+) -> std::collections::BTreeMap<String, obvln_vlnbert::parity::HostTensor> {
+    use obvln_vlnbert::parity::HostTensor;
     let mut state = 12345u64;
     let mut rnd = move |n: usize| -> Vec<f32> {
         (0..n)
@@ -84,7 +86,7 @@ fn synthetic_inputs(
             })
             .collect()
     };
-    let (b, lt, lp, lg, d) = (2usize, 6usize, 5usize, 5usize, c.hidden_size);
+    let (b, lt, lp, lg, d) = (2usize, 6usize, 5usize, 5usize, c.bert.hidden_size);
     let lv = lp + 1;
     let f = |shape: Vec<usize>, data: Vec<f32>| HostTensor::Float { shape, data };
     let i = |shape: Vec<usize>, data: Vec<i64>| HostTensor::Int { shape, data };
@@ -167,7 +169,8 @@ fn synthetic_inputs(
 /// reference fixtures are absent) and the expected −inf pattern.
 #[test]
 fn backends_agree_on_a_synthetic_chain() {
-    use obvln_duet::parity::{HostTensor, compare, run_chain};
+    use obvln_duet::parity::run_chain;
+    use obvln_vlnbert::parity::{HostTensor, compare};
     let c = obvln_duet::DuetConfig::tiny();
     let dir = tempfile::tempdir().unwrap();
     let w = dir.path().join("w.safetensors");
@@ -175,7 +178,7 @@ fn backends_agree_on_a_synthetic_chain() {
     flex.seed(21);
     c.init(&flex).export_official(&w).unwrap();
     let inputs = synthetic_inputs(&c);
-    let mut first: Option<obvln_duet::parity::NamedOutputs> = None;
+    let mut first: Option<obvln_vlnbert::parity::NamedOutputs> = None;
     for (backend, device) in test_devices() {
         let (model, report) = c.init_official(&w, &device).unwrap();
         assert!(report.missing.is_empty());

@@ -3,8 +3,9 @@
 use std::collections::BTreeMap;
 
 use burn::tensor::Device;
-use obvln_duet::parity::{HostTensor, read_safetensors};
-use obvln_duet::{DuetConfig, GlocalTextPathNavCMT, test_devices};
+use obvln_duet::{DuetConfig, GlocalTextPathNavCMT};
+use obvln_vlnbert::parity::{HostTensor, read_safetensors};
+use obvln_vlnbert::test_devices;
 
 /// This package's directory, read at run time (cargo sets it for tests): a test binary reused
 /// from a shared target dir built in another checkout must still read this checkout's fixtures.
@@ -82,7 +83,7 @@ fn export_uses_pytorch_layouts_and_spec_init() {
     let HostTensor::Float { shape, data } = &m["img_embeddings.img_linear.weight"] else {
         panic!()
     };
-    assert_eq!(shape, &vec![c.hidden_size, c.image_feat_size]);
+    assert_eq!(shape, &vec![c.bert.hidden_size, c.image_feat_size]);
     let ours: Vec<f32> = model
         .img_embeddings
         .img_linear
@@ -92,7 +93,7 @@ fn export_uses_pytorch_layouts_and_spec_init() {
         .iter::<f32>()
         .collect();
     // ours[i * out + o] == exported[o * in + i]
-    let (din, dout) = (c.image_feat_size, c.hidden_size);
+    let (din, dout) = (c.image_feat_size, c.bert.hidden_size);
     for i in [0, 3, din - 1] {
         for o in [0, 5, dout - 1] {
             assert_eq!(ours[i * dout + o], data[o * din + i]);
@@ -106,14 +107,14 @@ fn export_uses_pytorch_layouts_and_spec_init() {
     let HostTensor::Float { data: we, .. } = &m["embeddings.word_embeddings.weight"] else {
         panic!()
     };
-    assert!(we[..c.hidden_size].iter().all(|&x| x == 0.0));
+    assert!(we[..c.bert.hidden_size].iter().all(|&x| x == 0.0));
     let HostTensor::Float { shape, data: ip } =
         &m["img_embeddings.pano_encoder.layers.0.self_attn.in_proj_weight"]
     else {
         panic!()
     };
-    assert_eq!(shape, &vec![3 * c.hidden_size, c.hidden_size]);
-    let bound = (6.0f32 / (4 * c.hidden_size) as f32).sqrt();
+    assert_eq!(shape, &vec![3 * c.bert.hidden_size, c.bert.hidden_size]);
+    let bound = (6.0f32 / (4 * c.bert.hidden_size) as f32).sqrt();
     assert!(ip.iter().all(|x| x.abs() <= bound));
     assert!(ip.iter().any(|x| x.abs() > 0.8 * bound));
     let HostTensor::Float { data: w, .. } = &m["lang_encoder.layer.0.intermediate.dense.weight"]
@@ -186,7 +187,7 @@ fn partial_file_reports_missing_and_unused_keys() {
         (vec![3], vec![0.0; 3]),
     );
     let p = dir.path().join("partial.safetensors");
-    std::fs::write(&p, obvln_duet::parity::safetensors_bytes(&kept).unwrap()).unwrap();
+    std::fs::write(&p, obvln_vlnbert::parity::safetensors_bytes(&kept).unwrap()).unwrap();
     let mut fresh = c.init(&device);
     let r = fresh.load_official(&p).unwrap();
     let mut missing = r.missing.clone();
@@ -218,7 +219,9 @@ fn shape_mismatch_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("w.safetensors");
     model.export_official(&p).unwrap();
-    let mut other = DuetConfig::tiny().with_intermediate_size(96).init(&device);
+    let mut c = DuetConfig::tiny();
+    c.bert.intermediate_size = 96;
+    let mut other = c.init(&device);
     let err = other.load_official(&p).unwrap_err().to_string();
     assert!(err.contains("intermediate"), "{err}");
 }

@@ -1,4 +1,6 @@
-//! Parameter initialisation as HF `BertPreTrainedModel._init_weights` (spec §2.4).
+//! Parameter initialisation as HF `BertPreTrainedModel._init_weights`, and the mask helpers of
+//! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/ops.py> (the same in
+//! <https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/models/vilmodel_cmt.py>).
 
 use burn::module::Param;
 use burn::nn::{Dropout, DropoutConfig, Embedding, LayerNorm, LayerNormConfig, Linear};

@@ -1,28 +1,28 @@
-//! `BertEmbeddings` (map_nav_src/models/vilmodel.py).
+//! `BertEmbeddings`: <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py>
+//! (the same class in <https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/models/vilmodel_cmt.py>).
 #![allow(non_snake_case)] // official module name `LayerNorm`
 
+use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Dropout, Embedding, LayerNorm};
 use burn::tensor::{Device, Int, Tensor};
 
-use crate::DuetConfig;
+use crate::config::BertConfig;
 use crate::init;
 
-/// Word + position + token-type embeddings, LayerNorm, dropout.
-#[derive(Module, Debug)]
-#[allow(non_snake_case)]
-pub struct BertEmbeddings {
-    pub word_embeddings: Embedding,
-    pub position_embeddings: Embedding,
-    pub token_type_embeddings: Embedding,
-    pub LayerNorm: LayerNorm,
-    pub dropout: Dropout,
+/// Configuration of [`BertEmbeddings`].
+#[derive(Config, Debug)]
+pub struct BertEmbeddingsConfig {
+    pub bert: BertConfig,
 }
 
-impl BertEmbeddings {
-    pub fn new(c: &DuetConfig, device: &Device) -> Self {
+impl BertEmbeddingsConfig {
+    /// Word (padding row 0 zeroed), position and token-type tables, then LayerNorm and dropout, in
+    /// that order of parameter draws.
+    pub fn init(&self, device: &Device) -> BertEmbeddings {
+        let c = &self.bert;
         let std = c.initializer_range;
-        Self {
+        BertEmbeddings {
             word_embeddings: init::embedding(c.vocab_size, c.hidden_size, std, Some(0), device),
             position_embeddings: init::embedding(
                 c.max_position_embeddings,
@@ -42,7 +42,20 @@ impl BertEmbeddings {
             dropout: init::dropout(c.hidden_dropout_prob),
         }
     }
+}
 
+/// Word + position + token-type embeddings, LayerNorm, dropout.
+#[derive(Module, Debug)]
+#[allow(non_snake_case)]
+pub struct BertEmbeddings {
+    pub word_embeddings: Embedding,
+    pub position_embeddings: Embedding,
+    pub token_type_embeddings: Embedding,
+    pub LayerNorm: LayerNorm,
+    pub dropout: Dropout,
+}
+
+impl BertEmbeddings {
     /// `BertEmbeddings.forward` with token type 0 and positions 0..L.
     pub fn forward(&self, input_ids: Tensor<2, Int>) -> Tensor<3> {
         let [b, l] = input_ids.dims();
@@ -59,7 +72,8 @@ impl BertEmbeddings {
         self.dropout.forward(e)
     }
 
-    /// Row `t` of the token-type table as `[1, 1, D]` (panorama tokens use t = 1).
+    /// Row `t` of the token-type table as `[1, 1, D]` (DUET's panorama and HAMT's observation
+    /// tokens use t = 1).
     pub fn token_type_row(&self, t: usize) -> Tensor<3> {
         let w = self.token_type_embeddings.weight.val();
         let [_, d] = w.dims();
