@@ -63,7 +63,9 @@ fn rollout_loss(
     let h = cfg.bert.hidden_size;
     // fixed pseudo-random token ids (Knuth's multiplicative hash), never [PAD]
     let ids: Vec<i64> = (0..(b * LT) as u64)
-        .map(|i| 1 + ((i.wrapping_mul(2_654_435_761) >> 7) % (cfg.bert.vocab_size as u64 - 1)) as i64)
+        .map(|i| {
+            1 + ((i.wrapping_mul(2_654_435_761) >> 7) % (cfg.bert.vocab_size as u64 - 1)) as i64
+        })
         .collect();
     let txt_ids = int2(ids, [b, LT], device);
     let txt_masks = bool2(vec![true; b * LT], [b, LT], device);

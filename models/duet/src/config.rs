@@ -97,7 +97,8 @@ impl DuetConfig {
     /// the `base` values, unknown keys are ignored). The serialised form of this struct (the
     /// checkpoints' `model_config.json`, with the BERT sizes under `bert`) reads the same.
     pub fn from_json_file(path: &std::path::Path) -> Result<Self, DuetError> {
-        let text = std::fs::read_to_string(path).map_err(|e| obvln_vlnbert::VlnBertError::io(path, e))?;
+        let text =
+            std::fs::read_to_string(path).map_err(|e| obvln_vlnbert::VlnBertError::io(path, e))?;
         Self::from_json_str(&text).map_err(|e| match e {
             DuetError::Config { key, problem } => DuetError::Config {
                 key,

@@ -5,9 +5,9 @@ use burn::nn::{Embedding, Linear};
 use burn::tensor::{Device, Tensor};
 
 use crate::DuetConfig;
-use obvln_vlnbert::init;
 use crate::local_encoder::PosEmbeddings;
 use crate::lxrt::CrossmodalEncoder;
+use obvln_vlnbert::init;
 
 /// Global (topological map) branch.
 #[derive(Module, Debug)]

@@ -6,8 +6,8 @@ use burn::nn::{Dropout, Embedding, LayerNorm, Linear};
 use burn::tensor::{Bool, Device, Int, Tensor};
 
 use crate::DuetConfig;
-use obvln_vlnbert::init;
 use crate::pano_encoder::TransformerEncoder;
+use obvln_vlnbert::init;
 
 /// Image/location/nav-type embeddings and the panorama encoder (no object branch: obj_feat_size 0).
 #[derive(Module, Debug)]

@@ -5,8 +5,8 @@ use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Tensor};
 
 use crate::DuetConfig;
-use obvln_vlnbert::init;
 use crate::lxrt::CrossmodalEncoder;
+use obvln_vlnbert::init;
 
 /// `nn.Sequential(Linear(d_in, D), LayerNorm(D, 1e-12))`; fields `l0`/`l1` are the official `0`/`1`.
 #[derive(Module, Debug)]

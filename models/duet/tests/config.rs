@@ -17,7 +17,10 @@ fn flat_official_config_json_reads() {
     assert_eq!(c.bert.num_attention_heads, 4);
     assert_eq!(c.bert.intermediate_size, 64);
     assert_eq!(c.bert.vocab_size, 120);
-    assert_eq!((c.num_l_layers, c.num_pano_layers, c.num_x_layers), (2, 1, 2));
+    assert_eq!(
+        (c.num_l_layers, c.num_pano_layers, c.num_x_layers),
+        (2, 1, 2)
+    );
     assert_eq!(c.image_feat_size, 16);
     // keys absent from the file keep the base values
     assert_eq!(c.bert.initializer_range, 0.02);
@@ -26,7 +29,9 @@ fn flat_official_config_json_reads() {
 
 #[test]
 fn nested_serialised_config_reads_back() {
-    let mut c = DuetConfig::tiny().with_feat_dropout(0.3).with_num_x_layers(3);
+    let mut c = DuetConfig::tiny()
+        .with_feat_dropout(0.3)
+        .with_num_x_layers(3);
     c.bert.hidden_dropout_prob = 0.2;
     c.bert.vocab_size = 77;
     let json = serde_json::to_string_pretty(&c).unwrap();
@@ -36,8 +41,8 @@ fn nested_serialised_config_reads_back() {
 
 #[test]
 fn bad_values_name_the_key() {
-    let e = DuetConfig::from_json_str(r#"{"hidden_size": 30, "num_attention_heads": 4}"#)
-        .unwrap_err();
+    let e =
+        DuetConfig::from_json_str(r#"{"hidden_size": 30, "num_attention_heads": 4}"#).unwrap_err();
     match &e {
         DuetError::Config { key, .. } => assert_eq!(key, "num_attention_heads"),
         other => panic!("{other:?}"),

@@ -23,9 +23,7 @@ pub enum DeviceSpec {
 pub enum DeviceError {
     #[error("unknown device {spec:?}; expected cpu, flex, tch-cpu, tch-cuda or tch-cuda:N")]
     Unknown { spec: String },
-    #[error(
-        "device {spec}: libtorch devices need the `tch` feature (cargo … --features tch)"
-    )]
+    #[error("device {spec}: libtorch devices need the `tch` feature (cargo … --features tch)")]
     NeedsTch { spec: DeviceSpec },
 }
 

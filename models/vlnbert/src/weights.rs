@@ -197,7 +197,11 @@ pub fn load_official<M: ModuleSnapshot>(
         return Err(bad(WeightsError::Apply(result.errors)));
     }
     let report = LoadReport {
-        loaded: result.applied.iter().map(|k| rules.official_key(k)).collect(),
+        loaded: result
+            .applied
+            .iter()
+            .map(|k| rules.official_key(k))
+            .collect(),
         missing: result
             .missing
             .iter()

@@ -10,7 +10,15 @@ fn parses_exactly_the_documented_spellings() {
     assert_eq!(p("tch-cpu"), Ok(DeviceSpec::TchCpu));
     assert_eq!(p("tch-cuda"), Ok(DeviceSpec::TchCuda(0)));
     assert_eq!(p("tch-cuda:3"), Ok(DeviceSpec::TchCuda(3)));
-    for bad in ["gpu", "", "CPU", "tch-cuda:", "tch-cuda:x", "tch-cuda1", " cpu"] {
+    for bad in [
+        "gpu",
+        "",
+        "CPU",
+        "tch-cuda:",
+        "tch-cuda:x",
+        "tch-cuda1",
+        " cpu",
+    ] {
         assert!(p(bad).is_err(), "{bad:?}");
     }
     let e = p("gpu").unwrap_err().to_string();
@@ -51,7 +59,12 @@ fn devices_build_or_say_which_feature_they_need() {
             }
             other => panic!("{other:?}"),
         }
-        assert!(d.device().unwrap_err().to_string().contains("`tch` feature"));
+        assert!(
+            d.device()
+                .unwrap_err()
+                .to_string()
+                .contains("`tch` feature")
+        );
     }
     #[cfg(feature = "tch")]
     assert!(DeviceSpec::TchCpu.device().is_ok());

@@ -11,7 +11,10 @@ use obvln_vlnbert::parity::{
 
 fn outputs() -> NamedOutputs {
     BTreeMap::from([
-        ("a".to_string(), (vec![2, 2], vec![1.0, -2.0, f32::NEG_INFINITY, 4.0])),
+        (
+            "a".to_string(),
+            (vec![2, 2], vec![1.0, -2.0, f32::NEG_INFINITY, 4.0]),
+        ),
         ("b".to_string(), (vec![3], vec![0.5, 0.25, 0.125])),
     ])
 }
@@ -99,6 +102,9 @@ fn typed_inputs_name_file_and_key() {
         inp.get("nope", 1).unwrap_err(),
     ] {
         let msg = err.to_string();
-        assert!(msg.starts_with("fixture/inputs.safetensors: tensor `"), "{msg}");
+        assert!(
+            msg.starts_with("fixture/inputs.safetensors: tensor `"),
+            "{msg}"
+        );
     }
 }

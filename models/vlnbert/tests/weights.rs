@@ -18,7 +18,10 @@ fn generic_rules_map_self_net_and_sequential_indices() {
         r.official_key("next_action.net.l4.bias"),
         "next_action.net.4.bias"
     );
-    assert_eq!(r.official_key("pos_embeddings.l1.gamma"), "pos_embeddings.1.weight");
+    assert_eq!(
+        r.official_key("pos_embeddings.l1.gamma"),
+        "pos_embeddings.1.weight"
+    );
     assert_eq!(r.official_key("state2value.l3.beta"), "state2value.3.bias");
     // file_key undoes the load renames only (no LayerNorm renaming)
     assert_eq!(r.file_key("a.self_.b.gamma"), "a.self.b.gamma");
@@ -82,7 +85,10 @@ fn prefixed_round_trip_is_bit_identical() {
     let mut b = blocks(&tiny(), &device);
     let rules = KeyRules::bert().with_prefix(r"(?:module\.)?vln_bert\.");
     let report = load_official(&mut b, &prefixed, &rules).unwrap();
-    assert!(report.missing.is_empty() && report.unused.is_empty(), "{report:?}");
+    assert!(
+        report.missing.is_empty() && report.unused.is_empty(),
+        "{report:?}"
+    );
     assert!(
         report
             .loaded
@@ -90,7 +96,10 @@ fn prefixed_round_trip_is_bit_identical() {
     );
     let second = dir.path().join("b.safetensors");
     export_official(&b, &second, &plain).unwrap();
-    let (ra, rb) = (std::fs::read(&first).unwrap(), std::fs::read(&second).unwrap());
+    let (ra, rb) = (
+        std::fs::read(&first).unwrap(),
+        std::fs::read(&second).unwrap(),
+    );
     let (sa, sb) = (
         safetensors::SafeTensors::deserialize(&ra).unwrap(),
         safetensors::SafeTensors::deserialize(&rb).unwrap(),
