@@ -81,7 +81,7 @@ fn rollout_teacher_follows_path_and_all_trajectories_are_walks() {
         let device = Device::flex();
         device.seed(0);
         let mut mcfg = DuetConfig::tiny();
-        mcfg.vocab_size = w.vocab_size;
+        mcfg.bert.vocab_size = w.vocab_size;
         mcfg.image_feat_size = w.features.dim();
         let model = mcfg.init(&device);
         let agent = AgentConfig {
