@@ -3,8 +3,9 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Args;
+use train::checkpoint::{CONFIG_FILE, MODEL_CONFIG_FILE, MODEL_FILE};
 
 #[derive(Args)]
 pub struct ExportArgs {
@@ -22,33 +23,20 @@ pub struct ExportArgs {
 
 pub fn run(args: ExportArgs) -> Result<()> {
     let dir = match (&args.run, &args.checkpoint) {
-        (Some(run), Some(c)) => run.join("checkpoints").join(c),
-        (Some(run), None) => ["best_avg_val_unseen", "latest"]
-            .iter()
-            .map(|n| run.join("checkpoints").join(n))
-            .find(|p| p.is_dir())
-            .with_context(|| format!("{}: no checkpoint", run.display()))?,
+        (Some(run), c) => train::checkpoint::run_checkpoint(run, c.as_deref())?,
         (None, Some(c)) => c.clone(),
         (None, None) => bail!("give --run DIR or --checkpoint DIR"),
     };
-    let mcfg_file = dir.join(train::checkpoint::MODEL_CONFIG_FILE);
-    let mcfg = obvln_duet::DuetConfig::from_json_file(&mcfg_file)?;
+    // the model as training built it: the run's config and the sizes it resolved from the data
+    let cfg = train::Config::load(&dir.join(CONFIG_FILE))?;
+    let mcfg = obvln_duet::DuetConfig::from_json_file(&dir.join(MODEL_CONFIG_FILE))?;
     let device = burn::tensor::Device::flex();
-    let mut model = mcfg.init(&device);
-    let report = model.load_official(&dir.join(train::checkpoint::MODEL_FILE))?;
-    if !report.missing.is_empty() {
-        bail!(
-            "{}: {} tensors missing (e.g. {})",
-            dir.display(),
-            report.missing.len(),
-            report.missing[0]
-        );
-    }
+    let weights = train::Weights::File {
+        path: &dir.join(MODEL_FILE),
+        strict: true,
+    };
+    let model = train::build_model(&cfg, &mcfg, &device, weights)?;
     model.export_official(&args.out)?;
-    println!(
-        "exported {} tensors to {}",
-        report.loaded.len(),
-        args.out.display()
-    );
+    println!("exported {} to {}", dir.display(), args.out.display());
     Ok(())
 }

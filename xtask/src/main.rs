@@ -9,6 +9,8 @@ mod bench;
 mod bench_duet;
 mod candidates;
 #[cfg(feature = "model")]
+mod demo;
+#[cfg(feature = "model")]
 mod eval;
 #[cfg(feature = "model")]
 mod export;
@@ -51,11 +53,11 @@ enum Command {
     Export(export::ExportArgs),
     /// The demo: synthetic world, train Basic and +ObVLN (tiny DUET), evaluate, print the table.
     #[cfg(feature = "model")]
-    Demo(eval::DemoArgs),
+    Demo(demo::DemoArgs),
     /// One setting of the demo (started by `demo`): train, then evaluate into `<run>/eval.json`.
     #[cfg(feature = "model")]
     #[command(hide = true)]
-    DemoRun(eval::DemoRunArgs),
+    DemoRun(demo::DemoRunArgs),
     /// Import the official HDF5 view/inpaint features into safetensors (`features import`, `info`).
     Features(features::FeaturesArgs),
     /// Generate the synthetic world (data root for the demo and tests).
@@ -88,9 +90,9 @@ fn main() -> anyhow::Result<()> {
         #[cfg(feature = "model")]
         Command::Export(args) => export::run(args),
         #[cfg(feature = "model")]
-        Command::Demo(args) => eval::run_demo(args),
+        Command::Demo(args) => demo::run_demo(args),
         #[cfg(feature = "model")]
-        Command::DemoRun(args) => eval::run_demo_one(args),
+        Command::DemoRun(args) => demo::run_demo_one(args),
         Command::Synth(args) => synth::run(args),
         Command::Features(args) => features::run(args),
     }

@@ -9,7 +9,8 @@ use std::sync::Once;
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
-use train::SetMetrics;
+use train::eval::main_split;
+use train::{EvalSet, ResultKey, Results};
 
 const COLORS: [RGBColor; 6] = [BLACK, RED, BLUE, GREEN, MAGENTA, CYAN];
 const FONT: &str = "sans-serif";
@@ -29,13 +30,13 @@ fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
 
 /// SR (val_unseen, else the first split) against the number of blocked edges 0..3, one line per
 /// run (the paper's zero-shot figure). x: 0 = R2R, 1..3 = Block-x; y: 0..100 %.
-pub fn sr_vs_blocks(path: &Path, rows: &[(String, BTreeMap<String, SetMetrics>)]) -> Result<()> {
+pub fn sr_vs_blocks(path: &Path, rows: &[(String, Results)]) -> Result<()> {
     register_font();
     let root = BitMapBackend::new(path, (720, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(err(path))?;
     let split = rows
         .iter()
-        .find_map(|(_, r)| crate::eval::main_split(r))
+        .find_map(|(_, r)| main_split(r))
         .unwrap_or_default();
     let mut chart = ChartBuilder::on(&root)
         .margin(20)
@@ -58,13 +59,22 @@ pub fn sr_vs_blocks(path: &Path, rows: &[(String, BTreeMap<String, SetMetrics>)]
         .draw()
         .map_err(err(path))?;
     for (r, (label, res)) in rows.iter().enumerate() {
-        let Some(split) = crate::eval::main_split(res) else {
+        let Some(split) = main_split(res) else {
             continue;
         };
-        let pts: Vec<(f64, f64)> = ["r2r", "block1", "block2", "block3"]
-            .iter()
+        let sets = [
+            EvalSet::R2r,
+            EvalSet::Block(1),
+            EvalSet::Block(2),
+            EvalSet::Block(3),
+        ];
+        let pts: Vec<(f64, f64)> = sets
+            .into_iter()
             .enumerate()
-            .filter_map(|(x, set)| res.get(&format!("{split}/{set}")).map(|m| (x as f64, m.sr)))
+            .filter_map(|(x, set)| {
+                res.get(&ResultKey::new(split, set))
+                    .map(|m| (x as f64, m.sr))
+            })
             .collect();
         let c = COLORS[r % COLORS.len()];
         chart
@@ -197,11 +207,11 @@ mod tests {
         .unwrap();
         let png = dir.path().join("curves.png");
         training_curves(&png, &m).unwrap();
-        let mut res = BTreeMap::new();
+        let mut res = Results::new();
         for (k, sr) in [("val_unseen/r2r", 40.0), ("val_unseen/block1", 20.0)] {
             res.insert(
-                k.to_string(),
-                SetMetrics {
+                k.parse().unwrap(),
+                train::SetMetrics {
                     tl: 1.0,
                     ne: 1.0,
                     sr,

@@ -3,16 +3,80 @@
 //! replaced atomically (written beside it, then renamed).
 
 use std::collections::BTreeMap;
+use std::fmt;
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::str::FromStr;
 
-use anyhow::{Context, Result};
 use burn::optim::ModuleOptimizer;
 use burn::tensor::Bytes;
 use obvln_duet::GlocalTextPathNavCMT;
 use serde::{Deserialize, Serialize};
 
 use crate::data::Cursor;
+use crate::error::{Result, TrainError};
+use crate::eval::{ResultKey, serde_as_string};
+
+/// A best-checkpoint criterion: the SPL of one split/set, or the average SPL over the sets of one
+/// split (`avg_val_unseen`: the paper's model selection). Written as `val_unseen/block1` and
+/// `avg_val_unseen`; ordered as those strings.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum BestKey {
+    Set(ResultKey),
+    Average { split: String },
+}
+
+impl BestKey {
+    /// The average SPL over the sets of `split`.
+    pub fn average(split: &str) -> Self {
+        BestKey::Average {
+            split: split.to_string(),
+        }
+    }
+
+    /// Its checkpoint directory name (`best_val_unseen_block1`, `best_avg_val_unseen`).
+    pub fn dir_name(&self) -> String {
+        format!("best_{}", self.to_string().replace('/', "_"))
+    }
+}
+
+impl fmt::Display for BestKey {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            BestKey::Set(k) => write!(f, "{k}"),
+            BestKey::Average { split } => write!(f, "avg_{split}"),
+        }
+    }
+}
+
+impl FromStr for BestKey {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s.contains('/') {
+            return s.parse().map(BestKey::Set);
+        }
+        match s.strip_prefix("avg_") {
+            Some(split) if !split.is_empty() => Ok(BestKey::average(split)),
+            _ => Err(format!(
+                "{s:?}: expected \"<split>/<set>\" or \"avg_<split>\""
+            )),
+        }
+    }
+}
+
+impl Ord for BestKey {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.to_string().cmp(&other.to_string())
+    }
+}
+
+impl PartialOrd for BestKey {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+serde_as_string!(BestKey);
 
 /// Everything besides the tensors that a resumed run needs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -24,8 +88,9 @@ pub struct TrainState {
     pub resets: u64,
     pub cursor: Cursor,
     pub aug_cursor: Cursor,
-    /// Best SPL per key (`"<split>/<set>"`, `"avg_val_unseen"`) and the step it was reached at.
-    pub best: BTreeMap<String, (f64, u64)>,
+    /// Best SPL per criterion (`"<split>/<set>"`, `"avg_val_unseen"`) and the step it was
+    /// reached at.
+    pub best: BTreeMap<BestKey, (f64, u64)>,
 }
 
 impl TrainState {
@@ -45,6 +110,8 @@ pub const MODEL_FILE: &str = "model.safetensors";
 pub const OPTIM_FILE: &str = "optimizer.bpk";
 pub const STATE_FILE: &str = "state.json";
 pub const CONFIG_FILE: &str = "config.toml";
+/// The resumable checkpoint of a run.
+pub const LATEST: &str = "latest";
 /// The model sizes (`DuetConfig`, official field names), for tools that rebuild the model.
 pub const MODEL_CONFIG_FILE: &str = "model_config.json";
 
@@ -60,24 +127,28 @@ pub fn save(
 ) -> Result<()> {
     let name = dir
         .file_name()
-        .context("checkpoint dir has no name")?
+        .ok_or_else(|| TrainError::checkpoint(dir, "the directory has no name"))?
         .to_string_lossy()
         .to_string();
     let parent = dir
         .parent()
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from("."));
-    fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| TrainError::Io { path, source }
+    };
+    fs::create_dir_all(&parent).map_err(io(&parent))?;
     let tmp = parent.join(format!(".{name}.tmp.{}", std::process::id()));
     let _ = fs::remove_dir_all(&tmp);
     let result = (|| -> Result<()> {
-        fs::create_dir_all(&tmp)?;
+        fs::create_dir_all(&tmp).map_err(io(&tmp))?;
         let bytes = model.export_official_bytes()?;
         obvln_io::atomic_write_bytes(&tmp.join(MODEL_FILE), &bytes)?;
         if let Some(o) = optim {
             let ob = o
                 .into_bytes()
-                .map_err(|e| anyhow::anyhow!("optimizer state: {e}"))?;
+                .map_err(|e| TrainError::checkpoint(dir, format!("optimizer state: {e}")))?;
             obvln_io::atomic_write_bytes(&tmp.join(OPTIM_FILE), &ob)?;
         }
         obvln_io::atomic_write_json(&tmp.join(STATE_FILE), state, Some(2))?;
@@ -87,32 +158,48 @@ pub fn save(
     })();
     if let Err(e) = result {
         let _ = fs::remove_dir_all(&tmp);
-        return Err(e.context(format!("writing checkpoint {}", dir.display())));
+        return Err(TrainError::checkpoint(dir, e));
     }
     let old = parent.join(format!(".{name}.old.{}", std::process::id()));
     if dir.exists() {
-        fs::rename(dir, &old).with_context(|| format!("replacing {}", dir.display()))?;
+        fs::rename(dir, &old).map_err(|e| TrainError::checkpoint(dir, e))?;
     }
-    fs::rename(&tmp, dir).with_context(|| format!("replacing {}", dir.display()))?;
+    fs::rename(&tmp, dir).map_err(|e| TrainError::checkpoint(dir, e))?;
     let _ = fs::remove_dir_all(&old);
     Ok(())
 }
 
 /// Reads `state.json` of a checkpoint.
 pub fn load_state(dir: &Path) -> Result<TrainState> {
-    Ok(obvln_io::read_json(&dir.join(STATE_FILE))?)
+    obvln_io::read_json(&dir.join(STATE_FILE)).map_err(|e| TrainError::checkpoint(dir, e))
 }
 
 /// Loads the model weights of a checkpoint into `model` (ids are kept).
 pub fn load_model(dir: &Path, model: &mut GlocalTextPathNavCMT) -> Result<()> {
-    let f = dir.join(MODEL_FILE);
-    let report = model.load_official(&f)?;
+    load_weights(&dir.join(MODEL_FILE), model, true)
+}
+
+/// Loads weights in the official key layout into `model` (ids are kept). Tensors the file lacks
+/// keep their values: an error with `strict`, else a warning.
+pub fn load_weights(file: &Path, model: &mut GlocalTextPathNavCMT, strict: bool) -> Result<()> {
+    let report = model
+        .load_official(file)
+        .map_err(|e| TrainError::checkpoint(file, e))?;
     if !report.missing.is_empty() {
-        anyhow::bail!(
-            "{}: {} model tensors missing, e.g. {}",
-            f.display(),
-            report.missing.len(),
-            report.missing[0]
+        if strict {
+            return Err(TrainError::checkpoint(
+                file,
+                format!(
+                    "{} model tensors missing, e.g. {}",
+                    report.missing.len(),
+                    report.missing[0]
+                ),
+            ));
+        }
+        tracing::warn!(
+            missing = report.missing.len(),
+            "weights missing in {}",
+            file.display()
         );
     }
     Ok(())
@@ -121,8 +208,26 @@ pub fn load_model(dir: &Path, model: &mut GlocalTextPathNavCMT) -> Result<()> {
 /// Restores the optimizer state of a checkpoint.
 pub fn load_optimizer(dir: &Path, optim: ModuleOptimizer) -> Result<ModuleOptimizer> {
     let f = dir.join(OPTIM_FILE);
-    let bytes = fs::read(&f).with_context(|| format!("reading {}", f.display()))?;
+    let bytes = fs::read(&f).map_err(|source| TrainError::Io {
+        path: f.clone(),
+        source,
+    })?;
     optim
         .from_bytes(Bytes::from_bytes_vec(bytes))
-        .map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))
+        .map_err(|e| TrainError::checkpoint(&f, e.to_string()))
+}
+
+/// The checkpoint directory of a run that eval and export read: `name` inside
+/// `<run>/checkpoints`, by default the best average val_unseen SPL one, else `latest`.
+pub fn run_checkpoint(run: &Path, name: Option<&Path>) -> Result<PathBuf> {
+    let dir = run.join("checkpoints");
+    if let Some(n) = name {
+        return Ok(dir.join(n));
+    }
+    let best = BestKey::average("val_unseen").dir_name();
+    [best.as_str(), LATEST]
+        .iter()
+        .map(|n| dir.join(n))
+        .find(|p| p.is_dir())
+        .ok_or_else(|| TrainError::checkpoint(&dir, format!("no checkpoint ({best} or {LATEST})")))
 }

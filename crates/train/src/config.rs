@@ -15,13 +15,30 @@ pub enum ConfigError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{file}: {message}")]
-    Parse { file: PathBuf, message: String },
+    /// A TOML or type error (`key`: the dotted key it is about, where known).
+    #[error("{file}: {}{message}", key.as_ref().map(|k| format!("key `{k}`: ")).unwrap_or_default())]
+    Parse {
+        file: PathBuf,
+        key: Option<String>,
+        message: String,
+    },
     #[error("{file}: key `{key}`: {problem}")]
     Invalid {
         file: PathBuf,
         key: String,
         problem: String,
+    },
+    /// `--config NAME` found nowhere.
+    #[error(
+        "config {}: not found; tried {}; shipped configs: {}",
+        arg.display(),
+        tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "),
+        if shipped.is_empty() { "none found".to_string() } else { shipped.join(", ") }
+    )]
+    NotFound {
+        arg: PathBuf,
+        tried: Vec<PathBuf>,
+        shipped: Vec<String>,
     },
 }
 
@@ -123,56 +140,116 @@ fn default_instr_len() -> usize {
     200
 }
 
+/// `[model]`: which model (`kind`), its size preset and per-model sizes, and the weights it starts
+/// from. In TOML the sizes of a kind are the table `[model.<kind>]`:
+///
+/// ```toml
+/// [model]
+/// kind = "duet"          # the default
+/// preset = "tiny"
+/// [model.duet]
+/// hidden_size = 32
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(from = "ModelTable", into = "ModelTable")]
 pub struct ModelConfig {
-    /// `tiny` or `base` (official sizes).
-    #[serde(default = "default_preset")]
-    pub preset: String,
+    /// The official sizes the kind's sizes start from.
+    pub preset: Preset,
     /// Official checkpoint to start from (pretrained `model.pt` or safetensors); "" = none.
-    #[serde(default)]
     pub checkpoint: String,
     /// Require `checkpoint` (real-data configs: the paper fine-tunes the pretrained DUET).
-    #[serde(default)]
     pub require_checkpoint: bool,
-    #[serde(default)]
+    /// The model and its sizes.
+    pub kind: ModelKind,
+}
+
+/// The models, each with its sizes over the [`Preset`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum ModelKind {
+    /// DUET (https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py).
+    Duet(DuetSizes),
+}
+
+/// The official sizes (`DuetConfig::tiny` / `DuetConfig::base`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    Tiny,
+    #[default]
+    Base,
+}
+
+/// `[model.duet]`: DUET sizes that replace the preset's; unset keys keep the preset's value.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DuetSizes {
     pub hidden_size: Option<usize>,
-    #[serde(default)]
     pub num_attention_heads: Option<usize>,
-    #[serde(default)]
     pub intermediate_size: Option<usize>,
-    #[serde(default)]
     pub num_l_layers: Option<usize>,
-    #[serde(default)]
     pub num_pano_layers: Option<usize>,
-    #[serde(default)]
     pub num_x_layers: Option<usize>,
-    #[serde(default)]
     pub feat_dropout: Option<f64>,
-    /// Overrides both hidden and attention dropout.
-    #[serde(default)]
+    /// Replaces both hidden and attention dropout.
     pub dropout: Option<f64>,
 }
 
-fn default_preset() -> String {
-    "base".into()
+/// The `kind` key of `[model]`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum Kind {
+    #[default]
+    Duet,
+}
+
+/// `[model]` as written in TOML (deserialised field by field, so errors keep their key and line).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelTable {
+    #[serde(default)]
+    kind: Kind,
+    #[serde(default)]
+    preset: Preset,
+    #[serde(default)]
+    checkpoint: String,
+    #[serde(default)]
+    require_checkpoint: bool,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    duet: Option<DuetSizes>,
+}
+
+impl From<ModelTable> for ModelConfig {
+    fn from(t: ModelTable) -> Self {
+        let kind = match t.kind {
+            Kind::Duet => ModelKind::Duet(t.duet.unwrap_or_default()),
+        };
+        Self {
+            preset: t.preset,
+            checkpoint: t.checkpoint,
+            require_checkpoint: t.require_checkpoint,
+            kind,
+        }
+    }
+}
+
+impl From<ModelConfig> for ModelTable {
+    fn from(m: ModelConfig) -> Self {
+        let (kind, duet) = match m.kind {
+            ModelKind::Duet(s) => (Kind::Duet, (s != DuetSizes::default()).then_some(s)),
+        };
+        Self {
+            kind,
+            preset: m.preset,
+            checkpoint: m.checkpoint,
+            require_checkpoint: m.require_checkpoint,
+            duet,
+        }
+    }
 }
 
 impl Default for ModelConfig {
     fn default() -> Self {
-        Self {
-            preset: default_preset(),
-            checkpoint: String::new(),
-            require_checkpoint: false,
-            hidden_size: None,
-            num_attention_heads: None,
-            intermediate_size: None,
-            num_l_layers: None,
-            num_pano_layers: None,
-            num_x_layers: None,
-            feat_dropout: None,
-            dropout: None,
-        }
+        ModelTable::default().into()
     }
 }
 
@@ -225,13 +302,25 @@ pub struct TrainSection {
     #[serde(default = "default_ml_weight")]
     pub ml_weight: f64,
     /// `dagger` (teacher + sample rollouts) or `imitation` (teacher only, weight 1).
-    #[serde(default = "default_alg")]
-    pub algorithm: String,
+    #[serde(default)]
+    pub algorithm: Algorithm,
     #[serde(default)]
     pub eval_first: bool,
     /// Write a metrics line every this many iterations.
     #[serde(default = "default_log_every")]
     pub log_every: u64,
+}
+
+/// The training objective (https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/agent.py
+/// `train`: `feedback` teacher then sample).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algorithm {
+    /// Teacher-forced rollout (weight `ml_weight`) plus a sampled rollout (weight 1).
+    #[default]
+    Dagger,
+    /// The teacher-forced rollout only, weight 1.
+    Imitation,
 }
 
 fn default_iters() -> u64 {
@@ -246,9 +335,6 @@ fn default_interval() -> u64 {
 fn default_ml_weight() -> f64 {
     0.2
 }
-fn default_alg() -> String {
-    "dagger".into()
-}
 fn default_log_every() -> u64 {
     10
 }
@@ -260,7 +346,7 @@ impl Default for TrainSection {
             batch_size: default_batch(),
             eval_interval: default_interval(),
             ml_weight: default_ml_weight(),
-            algorithm: default_alg(),
+            algorithm: Algorithm::Dagger,
             eval_first: false,
             log_every: default_log_every(),
         }
@@ -369,7 +455,8 @@ impl Config {
     pub fn from_toml(text: &str, file: &Path) -> Result<Config, ConfigError> {
         let c: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
             file: file.into(),
-            message: e.to_string(),
+            key: error_key(&e),
+            message: e.to_string().trim_end().to_string(),
         })?;
         c.validate(file)?;
         Ok(c)
@@ -393,22 +480,19 @@ impl Config {
         if let Err(e) = DeviceSpec::parse(&self.device) {
             return bad("device", e);
         }
-        if !matches!(self.model.preset.as_str(), "tiny" | "base") {
-            return bad(
-                "model.preset",
-                format!("{:?}: expected \"tiny\" or \"base\"", self.model.preset),
-            );
-        }
         if self.model.require_checkpoint && self.model.checkpoint.is_empty() {
             return bad(
                 "model.checkpoint",
                 "required (model.require_checkpoint = true) but empty".into(),
             );
         }
-        for (k, v) in [
-            ("model.feat_dropout", self.model.feat_dropout),
-            ("model.dropout", self.model.dropout),
-        ] {
+        let dropouts = match &self.model.kind {
+            ModelKind::Duet(s) => [
+                ("model.duet.feat_dropout", s.feat_dropout),
+                ("model.duet.dropout", s.dropout),
+            ],
+        };
+        for (k, v) in dropouts {
             if let Some(p) = v
                 && !(0.0..1.0).contains(&p)
             {
@@ -429,15 +513,6 @@ impl Config {
         }
         if self.train.log_every == 0 {
             return bad("train.log_every", "must be ≥ 1".into());
-        }
-        if !matches!(self.train.algorithm.as_str(), "dagger" | "imitation") {
-            return bad(
-                "train.algorithm",
-                format!(
-                    "{:?}: expected \"dagger\" or \"imitation\"",
-                    self.train.algorithm
-                ),
-            );
         }
         if self.train.ml_weight.is_nan() || self.train.ml_weight < 0.0 {
             return bad("train.ml_weight", "must be ≥ 0".into());
@@ -514,6 +589,110 @@ impl Config {
     }
 }
 
+/// The dotted key a TOML error is about (`model.preset`), where the parser knows it. The parser
+/// prints the key path only when it shows no source excerpt, so the excerpt is dropped to read it.
+fn error_key(e: &toml::de::Error) -> Option<String> {
+    let mut bare = e.clone();
+    bare.set_input(None);
+    bare.to_string()
+        .lines()
+        .rev()
+        .find_map(|l| l.strip_prefix("in `")?.strip_suffix('`').map(String::from))
+}
+
+/// The directories a bare `--config NAME` is looked up in: `./configs`, then the `configs/` of
+/// the workspace this crate was built in.
+pub fn config_dirs() -> Vec<PathBuf> {
+    vec![
+        PathBuf::from("configs"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs"),
+    ]
+}
+
+/// Resolves `--config ARG`: `ARG` itself when it exists; else, for a bare name (no path
+/// separator), the first existing `<dir>/ARG` or `<dir>/ARG.toml` of `dirs`. The error lists the
+/// paths tried and the configs shipped in `dirs`.
+pub fn resolve_config(arg: &Path, dirs: &[PathBuf]) -> Result<PathBuf, ConfigError> {
+    if arg.exists() {
+        return Ok(arg.to_path_buf());
+    }
+    let mut tried = vec![arg.to_path_buf()];
+    let bare = matches!(
+        arg.components().collect::<Vec<_>>().as_slice(),
+        [std::path::Component::Normal(_)]
+    );
+    if bare {
+        let mut names = vec![arg.to_path_buf()];
+        if arg.extension().is_none_or(|e| e != "toml") {
+            let mut n = arg.as_os_str().to_os_string();
+            n.push(".toml");
+            names.push(n.into());
+        }
+        for d in dirs {
+            for n in &names {
+                let p = d.join(n);
+                if p.is_file() {
+                    return Ok(p);
+                }
+                tried.push(p);
+            }
+        }
+    }
+    Err(ConfigError::NotFound {
+        arg: arg.to_path_buf(),
+        tried,
+        shipped: shipped_configs(dirs).into_iter().map(|c| c.name).collect(),
+    })
+}
+
+/// A config file shipped in `configs/`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ShippedConfig {
+    /// File name (`duet_obvln.toml`).
+    pub name: String,
+    pub path: PathBuf,
+    /// Its first comment line, without the `#`.
+    pub summary: String,
+}
+
+/// The `*.toml` files of `dirs`, by name (a name in several dirs: the first dir's file).
+pub fn shipped_configs(dirs: &[PathBuf]) -> Vec<ShippedConfig> {
+    let mut out = std::collections::BTreeMap::new();
+    for d in dirs {
+        let Ok(entries) = std::fs::read_dir(d) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.extension().is_none_or(|x| x != "toml") || !path.is_file() {
+                continue;
+            }
+            let name = e.file_name().to_string_lossy().to_string();
+            if out.contains_key(&name) {
+                continue;
+            }
+            let summary = std::fs::read_to_string(&path)
+                .unwrap_or_default()
+                .lines()
+                .find_map(|l| {
+                    l.trim_start()
+                        .strip_prefix('#')
+                        .map(|c| c.trim().to_string())
+                })
+                .unwrap_or_default();
+            out.insert(
+                name.clone(),
+                ShippedConfig {
+                    name,
+                    path,
+                    summary,
+                },
+            );
+        }
+    }
+    out.into_values().collect()
+}
+
 #[cfg(test)]
 mod tests {
 
@@ -576,7 +755,35 @@ mod tests {
         let e = parse("[model]\npreset = \"huge\"\n")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("model.preset"), "{e}");
+        assert!(
+            e.contains("x.toml")
+                && e.contains("model.preset")
+                && e.contains("huge")
+                && e.contains("tiny"),
+            "{e}"
+        );
+        let e = parse("[train]\nalgorithm = \"sgd\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("train.algorithm") && e.contains("sgd") && e.contains("imitation"),
+            "{e}"
+        );
+        let e = parse("[model]\nkind = \"lstm\"\n").unwrap_err().to_string();
+        assert!(e.contains("model.kind") && e.contains("lstm"), "{e}");
+        // sizes live in [model.<kind>]
+        let e = parse("[model]\nhidden_size = 32\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("hidden_size") && e.contains("duet"), "{e}");
+        let e = parse("[model.duet]\nhidden_sise = 32\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("model.duet") && e.contains("hidden_sise"), "{e}");
+        let e = parse("[model.duet]\ndropout = 1.5\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("model.duet.dropout"), "{e}");
         let e = parse("[model]\nrequire_checkpoint = true\n")
             .unwrap_err()
             .to_string();
@@ -585,6 +792,92 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("name"), "{e}");
+    }
+
+    #[test]
+    fn model_kind_defaults_to_duet_and_round_trips() {
+        let c = parse("[model]\npreset = \"tiny\"\n").unwrap();
+        assert_eq!(c.model.preset, Preset::Tiny);
+        assert_eq!(c.model.kind, ModelKind::Duet(DuetSizes::default()));
+        assert_eq!(c.train.algorithm, Algorithm::Dagger);
+        let c = parse(
+            "[model]\nkind = \"duet\"\n[model.duet]\nhidden_size = 32\ndropout = 0.0\n\
+             [train]\nalgorithm = \"imitation\"\n",
+        )
+        .unwrap();
+        let ModelKind::Duet(s) = &c.model.kind;
+        assert_eq!(
+            (s.hidden_size, s.dropout, s.num_x_layers),
+            (Some(32), Some(0.0), None)
+        );
+        assert_eq!(c.train.algorithm, Algorithm::Imitation);
+        // the run directory's config.toml reads back as the same config
+        let text = toml::to_string(&c).unwrap();
+        assert_eq!(Config::from_toml(&text, Path::new("run.toml")).unwrap(), c);
+        let d = parse("").unwrap();
+        let text = toml::to_string(&d).unwrap();
+        assert!(!text.contains("[model.duet]"), "{text}");
+        assert_eq!(Config::from_toml(&text, Path::new("run.toml")).unwrap(), d);
+    }
+
+    #[test]
+    fn bare_config_names_resolve_in_the_config_dirs() {
+        let tmp = tempfile::tempdir().unwrap();
+        let a = tmp.path().join("a");
+        let b = tmp.path().join("b");
+        std::fs::create_dir_all(&a).unwrap();
+        std::fs::create_dir_all(&b).unwrap();
+        std::fs::write(a.join("zz_only_a.toml"), "# first A\nname = \"a\"\n").unwrap();
+        std::fs::write(b.join("zz_only_a.toml"), "# shadowed\n").unwrap();
+        std::fs::write(b.join("zz_only_b.toml"), "\n  # first B  \n# second\n").unwrap();
+        let dirs = [a.clone(), b.clone()];
+        let r = |n: &str| resolve_config(Path::new(n), &dirs);
+        assert_eq!(r("zz_only_a.toml").unwrap(), a.join("zz_only_a.toml"));
+        assert_eq!(r("zz_only_a").unwrap(), a.join("zz_only_a.toml"));
+        assert_eq!(r("zz_only_b").unwrap(), b.join("zz_only_b.toml"));
+        // an existing path is taken as given, a path with a separator is not looked up
+        let given = a.join("zz_only_a.toml");
+        assert_eq!(resolve_config(&given, &[]).unwrap(), given);
+        let e = resolve_config(Path::new("sub/zz_only_b.toml"), &dirs).unwrap_err();
+        let ConfigError::NotFound { tried, .. } = &e else {
+            panic!("{e}")
+        };
+        assert_eq!(tried, &[PathBuf::from("sub/zz_only_b.toml")]);
+        // nothing found: the error lists what was tried and what is shipped
+        let e = r("zz_missing").unwrap_err().to_string();
+        for want in [
+            "zz_missing",
+            &a.join("zz_missing.toml").display().to_string(),
+            &b.join("zz_missing").display().to_string(),
+            "zz_only_a.toml, zz_only_b.toml",
+        ] {
+            assert!(e.contains(want), "{want} not in {e}");
+        }
+        let shipped = shipped_configs(&dirs);
+        let summaries: Vec<(&str, &str)> = shipped
+            .iter()
+            .map(|c| (c.name.as_str(), c.summary.as_str()))
+            .collect();
+        assert_eq!(
+            summaries,
+            [("zz_only_a.toml", "first A"), ("zz_only_b.toml", "first B")]
+        );
+    }
+
+    #[test]
+    fn shipped_configs_are_listed() {
+        let names: Vec<String> = shipped_configs(&[manifest_dir().join("../../configs")])
+            .into_iter()
+            .map(|c| c.name)
+            .collect();
+        for f in [
+            "demo.toml",
+            "demo_obvln.toml",
+            "duet_basic.toml",
+            "duet_obvln.toml",
+        ] {
+            assert!(names.iter().any(|n| n == f), "{f} not in {names:?}");
+        }
     }
 
     #[test]
@@ -598,16 +891,10 @@ mod tests {
     #[test]
     fn shipped_configs_parse() {
         let dir = manifest_dir().join("../../configs");
-        for f in [
-            "demo.toml",
-            "duet_basic.toml",
-            "duet_oe.toml",
-            "duet_obvln.toml",
-        ] {
-            let p = dir.join(f);
-            if p.exists() {
-                Config::load(&p).unwrap_or_else(|e| panic!("{e}"));
-            }
+        let shipped = shipped_configs(&[dir]);
+        assert!(!shipped.is_empty());
+        for c in shipped {
+            Config::load(&c.path).unwrap_or_else(|e| panic!("{e}"));
         }
     }
 }

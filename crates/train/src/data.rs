@@ -5,7 +5,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use anyhow::{Result, bail};
 use obvln_agent::teacher::loop_erase;
 use obvln_data::annotations::{
     BlockEntry, BlockSets, InstructionItem, construct_instrs, load_paths, load_splits, split_file,
@@ -18,6 +17,8 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::Config;
+use crate::error::{Result, TrainError};
+use crate::eval::EvalSet;
 
 /// One training instruction with its pool of obstructed variants (all loaded block sets).
 #[derive(Debug, Clone)]
@@ -80,7 +81,7 @@ pub struct Data {
     pub train: Vec<TrainItem>,
     pub aug: Vec<TrainItem>,
     /// split → set (`r2r`, `block1`, …) → episodes.
-    pub eval: BTreeMap<String, BTreeMap<String, Vec<Episode>>>,
+    pub eval: BTreeMap<String, BTreeMap<EvalSet, Vec<Episode>>>,
 }
 
 /// What a data root lacks (for a clear error before anything is loaded).
@@ -173,14 +174,19 @@ fn pools(items: Vec<InstructionItem>, blocks: &BlockSets, xs: &[usize]) -> Vec<T
 
 /// Loads the data root of `cfg` (training parts only with `with_train`).
 pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
-    let root = cfg.data_root().map_err(anyhow::Error::msg)?;
+    let root = cfg.data_root().map_err(|problem| TrainError::Data {
+        file: PathBuf::from(&cfg.data.root),
+        problem,
+    })?;
     let miss = missing_inputs(cfg, &root, with_train);
     if !miss.is_empty() {
-        bail!(
-            "data root {} is incomplete (data.root in the config); missing:\n  - {}",
-            root.display(),
-            miss.join("\n  - ")
-        );
+        return Err(TrainError::Data {
+            file: root,
+            problem: format!(
+                "the data root is incomplete (data.root in the config); missing:\n  - {}",
+                miss.join("\n  - ")
+            ),
+        });
     }
     let tok = BertTokenizer::from_data_dir(&root)?;
     let r2r = root.join("R2R");
@@ -244,7 +250,7 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
             .map(|it| r2r_episode(it, format!("{}_0_0", it.instr_id)))
             .collect();
         sets.insert(
-            "r2r".to_string(),
+            EvalSet::R2r,
             subset(r2r, cfg.data.max_eval_episodes, cfg.seed),
         );
         for &x in &cfg.data.eval_blocks {
@@ -257,7 +263,7 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
                 }
             }
             sets.insert(
-                format!("block{x}"),
+                EvalSet::Block(x),
                 subset(eps, cfg.data.max_eval_episodes, cfg.seed),
             );
         }

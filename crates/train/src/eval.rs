@@ -1,9 +1,11 @@
 //! Evaluation: greedy rollouts on every split and set, DUET metrics on the (obstructed) graph
-//! against `detailed_path` (duet.md §6, §7.8).
+//! against `detailed_path` (https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/env.py
+//! `_eval_item`), results keyed by [`ResultKey`].
 
 use std::collections::BTreeMap;
+use std::fmt;
+use std::str::FromStr;
 
-use anyhow::Result;
 use burn::tensor::Device;
 use obvln_agent::{Feedback, rollout};
 use obvln_duet::GlocalTextPathNavCMT;
@@ -15,6 +17,132 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::data::Data;
+use crate::error::{Result, TrainError};
+
+/// Serde as the `Display` string, parsed back with `FromStr` (also as JSON map keys).
+macro_rules! serde_as_string {
+    ($t:ty) => {
+        impl serde::Serialize for $t {
+            fn serialize<S: serde::Serializer>(
+                &self,
+                s: S,
+            ) -> std::result::Result<S::Ok, S::Error> {
+                s.collect_str(self)
+            }
+        }
+        impl<'de> serde::Deserialize<'de> for $t {
+            fn deserialize<D: serde::Deserializer<'de>>(
+                d: D,
+            ) -> std::result::Result<Self, D::Error> {
+                let s = String::deserialize(d)?;
+                s.parse().map_err(serde::de::Error::custom)
+            }
+        }
+    };
+}
+pub(crate) use serde_as_string;
+
+/// An evaluation set of a split: the unobstructed R2R episodes or R2R-UNO Block-x (episodes
+/// with x blocked edges). Written `r2r`, `block1`, …; ordered as those strings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum EvalSet {
+    R2r,
+    Block(usize),
+}
+
+impl fmt::Display for EvalSet {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EvalSet::R2r => f.write_str("r2r"),
+            EvalSet::Block(x) => write!(f, "block{x}"),
+        }
+    }
+}
+
+impl FromStr for EvalSet {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "r2r" {
+            return Ok(EvalSet::R2r);
+        }
+        match s.strip_prefix("block").map(str::parse::<usize>) {
+            Some(Ok(x)) if x >= 1 && s == format!("block{x}") => Ok(EvalSet::Block(x)),
+            _ => Err(format!(
+                "{s:?}: expected an evaluation set \"r2r\" or \"block<x>\" (x ≥ 1)"
+            )),
+        }
+    }
+}
+
+impl Ord for EvalSet {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.to_string().cmp(&other.to_string())
+    }
+}
+
+impl PartialOrd for EvalSet {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// The key of one evaluation result: a split (`val_unseen`) and a set. Written
+/// `"<split>/<set>"` (`val_unseen/block1`) in logs, `metrics.jsonl` and the JSON results, and
+/// ordered as that string, so maps of results serialise as they always have.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct ResultKey {
+    pub split: String,
+    pub set: EvalSet,
+}
+
+impl ResultKey {
+    pub fn new(split: impl Into<String>, set: EvalSet) -> Self {
+        Self {
+            split: split.into(),
+            set,
+        }
+    }
+}
+
+impl fmt::Display for ResultKey {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}/{}", self.split, self.set)
+    }
+}
+
+impl FromStr for ResultKey {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (split, set) = s
+            .rsplit_once('/')
+            .ok_or_else(|| format!("{s:?}: expected \"<split>/<set>\""))?;
+        Ok(ResultKey::new(split, set.parse()?))
+    }
+}
+
+impl Ord for ResultKey {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.to_string().cmp(&other.to_string())
+    }
+}
+
+impl PartialOrd for ResultKey {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+serde_as_string!(ResultKey);
+
+/// The metrics of every evaluated split and set.
+pub type Results = BTreeMap<ResultKey, SetMetrics>;
+
+/// The split plots show: `val_unseen` if present, else the first.
+pub fn main_split(res: &Results) -> Option<&str> {
+    let mut splits = res.keys().map(|k| k.split.as_str());
+    let first = splits.clone().next();
+    splits.find(|s| *s == "val_unseen").or(first)
+}
 
 /// The reported numbers of one split/set (SR, SPL, OSR, nDTW in percent).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -85,8 +213,12 @@ pub fn run_episodes(
         for (i, segs) in r.paths.iter().enumerate() {
             let ep = &chunk[i];
             let d = |a: &String, b: &String| env.distance(i, a, b).unwrap_or(f64::INFINITY);
-            let m = episode_metrics_segments(segs, &ep.gt_path, &d)
-                .map_err(|e| anyhow::anyhow!("episode {}: {e}", ep.instr_id))?;
+            let m = episode_metrics_segments(segs, &ep.gt_path, &d).map_err(|source| {
+                TrainError::Metrics {
+                    what: format!("episode {}", ep.instr_id),
+                    source,
+                }
+            })?;
             out.push((ep.instr_id.clone(), m));
         }
         pb.inc(chunk.len() as u64);
@@ -126,39 +258,44 @@ pub fn random_walk_episodes(
         }
         let traj = env.trajectory(0)?;
         let d = |a: &String, b: &String| env.distance(0, a, b).unwrap_or(f64::INFINITY);
-        let m = obvln_metrics::episode_metrics(&traj, &ep.gt_path, &d)
-            .map_err(|e| anyhow::anyhow!("episode {}: {e}", ep.instr_id))?;
+        let m = obvln_metrics::episode_metrics(&traj, &ep.gt_path, &d).map_err(|source| {
+            TrainError::Metrics {
+                what: format!("episode {}", ep.instr_id),
+                source,
+            }
+        })?;
         out.push((ep.instr_id.clone(), traj, m));
     }
     Ok(out)
 }
 
-/// Aggregates per `"<split>/<set>"` of every non-empty evaluation set, with `per_set` giving
-/// the per-episode metrics of one set.
+/// Aggregates per split and set of every non-empty evaluation set, with `per_set` giving the
+/// per-episode metrics of one set.
 fn per_set_metrics(
     data: &Data,
     mut per_set: impl FnMut(&[obvln_env::Episode]) -> Result<Vec<EpisodeMetrics>>,
-) -> Result<BTreeMap<String, SetMetrics>> {
+) -> Result<Results> {
     let mut res = BTreeMap::new();
     for (split, sets) in &data.eval {
         for (set, eps) in sets {
             if eps.is_empty() {
                 continue;
             }
+            let key = ResultKey::new(split.clone(), *set);
             let per = per_set(eps)?;
-            let agg = Aggregate::from_episodes(per.iter())?;
-            res.insert(format!("{split}/{set}"), SetMetrics::from(agg));
+            let agg =
+                Aggregate::from_episodes(per.iter()).map_err(|source| TrainError::Metrics {
+                    what: key.to_string(),
+                    source,
+                })?;
+            res.insert(key, SetMetrics::from(agg));
         }
     }
     Ok(res)
 }
 
-/// The random-walk baseline per `"<split>/<set>"`, on the same episodes as [`evaluate`].
-pub fn evaluate_random_walk(
-    data: &Data,
-    cfg: &Config,
-    seed: u64,
-) -> Result<BTreeMap<String, SetMetrics>> {
+/// The random-walk baseline per split and set, on the same episodes as [`evaluate`].
+pub fn evaluate_random_walk(data: &Data, cfg: &Config, seed: u64) -> Result<Results> {
     per_set_metrics(data, |eps| {
         Ok(random_walk_episodes(data, cfg, eps, seed)?
             .into_iter()
@@ -167,14 +304,14 @@ pub fn evaluate_random_walk(
     })
 }
 
-/// Metrics per `"<split>/<set>"` (sets `r2r`, `block1`, …).
+/// Metrics per split and set (`val_unseen/r2r`, `val_unseen/block1`, …).
 pub fn evaluate(
     model: &GlocalTextPathNavCMT,
     data: &Data,
     cfg: &Config,
     device: &Device,
     progress: bool,
-) -> Result<BTreeMap<String, SetMetrics>> {
+) -> Result<Results> {
     per_set_metrics(data, |eps| {
         Ok(run_episodes(model, data, cfg, device, eps, progress)?
             .into_iter()
@@ -184,8 +321,13 @@ pub fn evaluate(
 }
 
 /// The paper's Table 2 layout: one row per split, TL NE SR SPL for Block-1..3 then R2R.
-pub fn format_table(rows: &[(String, BTreeMap<String, SetMetrics>)]) -> String {
-    let sets = ["block1", "block2", "block3", "r2r"];
+pub fn format_table(rows: &[(String, Results)]) -> String {
+    let sets = [
+        EvalSet::Block(1),
+        EvalSet::Block(2),
+        EvalSet::Block(3),
+        EvalSet::R2r,
+    ];
     let mut s = String::new();
     s.push_str(&format!("{:<22}{:<12}", "setting", "split"));
     for name in ["Block-1", "Block-2", "Block-3", "R2R"] {
@@ -198,12 +340,12 @@ pub fn format_table(rows: &[(String, BTreeMap<String, SetMetrics>)]) -> String {
     }
     s.push('\n');
     for (setting, res) in rows {
-        let mut splits: Vec<&str> = res.keys().filter_map(|k| k.split('/').next()).collect();
+        let mut splits: Vec<&str> = res.keys().map(|k| k.split.as_str()).collect();
         splits.dedup();
         for split in splits {
             s.push_str(&format!("{:<22}{:<12}", setting, split));
             for set in sets {
-                match res.get(&format!("{split}/{set}")) {
+                match res.get(&ResultKey::new(split, set)) {
                     Some(m) => s.push_str(&format!(
                         "| {:>6.2}{:>7.2}{:>7.1}{:>7.1} ",
                         m.tl, m.ne, m.sr, m.spl
@@ -215,4 +357,58 @@ pub fn format_table(rows: &[(String, BTreeMap<String, SetMetrics>)]) -> String {
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn result_keys_are_their_strings() {
+        let keys = [
+            "val_seen/block1",
+            "val_seen/r2r",
+            "val_unseen/block1",
+            "val_unseen/block10",
+            "val_unseen/block2",
+            "val_unseen/r2r",
+        ];
+        let parsed: Vec<ResultKey> = keys.iter().map(|k| k.parse().unwrap()).collect();
+        assert_eq!(parsed[0], ResultKey::new("val_seen", EvalSet::Block(1)));
+        assert_eq!(parsed[5], ResultKey::new("val_unseen", EvalSet::R2r));
+        for (k, p) in keys.iter().zip(&parsed) {
+            assert_eq!(&p.to_string(), k);
+        }
+        // ordered as the strings, so maps keep the order of the former string keys
+        let mut sorted = parsed.clone();
+        sorted.reverse();
+        sorted.sort();
+        assert_eq!(sorted, parsed);
+        for bad in [
+            "r2r",
+            "val_unseen/",
+            "val_unseen/block0",
+            "val_unseen/block01",
+            "x/b1",
+        ] {
+            assert!(bad.parse::<ResultKey>().is_err(), "{bad}");
+        }
+        // serde: the string, also as a JSON map key
+        let m = SetMetrics {
+            tl: 1.0,
+            ne: 2.0,
+            sr: 3.0,
+            spl: 4.0,
+            osr: 5.0,
+            ndtw: 6.0,
+            episodes: 7,
+        };
+        let res: Results = parsed.iter().map(|k| (k.clone(), m)).collect();
+        let text = serde_json::to_string(&res).unwrap();
+        let strings: BTreeMap<String, SetMetrics> =
+            keys.iter().map(|k| (k.to_string(), m)).collect();
+        assert_eq!(text, serde_json::to_string(&strings).unwrap());
+        assert_eq!(serde_json::from_str::<Results>(&text).unwrap(), res);
+        assert_eq!(main_split(&res), Some("val_unseen"));
+    }
 }

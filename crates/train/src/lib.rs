@@ -4,13 +4,13 @@
 pub mod checkpoint;
 pub mod config;
 pub mod data;
+pub mod error;
 pub mod eval;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
@@ -22,10 +22,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
-pub use checkpoint::TrainState;
-pub use config::{Config, DeviceSpec};
+pub use checkpoint::{BestKey, TrainState};
+pub use config::{Algorithm, Config, DeviceSpec, ModelKind, Preset};
 use data::{Data, OrderCache, TrainItem, block_episode, r2r_episode};
-pub use eval::{SetMetrics, evaluate};
+pub use error::{Result, TrainError};
+pub use eval::{EvalSet, ResultKey, Results, SetMetrics, evaluate};
 
 /// Options that are not part of the experiment (CLI / tests).
 #[derive(Debug, Clone, Default)]
@@ -40,41 +41,28 @@ pub struct RunOptions {
     pub progress: bool,
 }
 
-/// The model configuration for `cfg`, sized to the data (vocabulary, feature width).
+/// The model configuration for `cfg`, sized to the data (vocabulary, feature width): the
+/// preset, then the sizes of `[model.<kind>]`. Every write to a `DuetConfig` field is here.
 pub fn model_config(cfg: &Config, vocab_size: usize, feature_dim: usize) -> DuetConfig {
-    let mut m = match cfg.model.preset.as_str() {
-        "tiny" => DuetConfig::tiny(),
-        _ => DuetConfig::base(),
+    let ModelKind::Duet(s) = &cfg.model.kind;
+    let mut m = match cfg.model.preset {
+        Preset::Tiny => DuetConfig::tiny(),
+        Preset::Base => DuetConfig::base(),
     };
     m.vocab_size = vocab_size;
     m.image_feat_size = feature_dim;
     m.max_position_embeddings = m.max_position_embeddings.max(cfg.data.max_instr_len);
     m.max_action_steps = m.max_action_steps.max(cfg.agent.max_action_len + 1);
-    let o = &cfg.model;
-    if let Some(v) = o.hidden_size {
-        m.hidden_size = v;
-    }
-    if let Some(v) = o.num_attention_heads {
-        m.num_attention_heads = v;
-    }
-    if let Some(v) = o.intermediate_size {
-        m.intermediate_size = v;
-    }
-    if let Some(v) = o.num_l_layers {
-        m.num_l_layers = v;
-    }
-    if let Some(v) = o.num_pano_layers {
-        m.num_pano_layers = v;
-    }
-    if let Some(v) = o.num_x_layers {
-        m.num_x_layers = v;
-    }
-    if let Some(v) = o.feat_dropout {
-        m.feat_dropout = v;
-    }
-    if let Some(v) = o.dropout {
-        m.hidden_dropout_prob = v;
-        m.attention_probs_dropout_prob = v;
+    m.hidden_size = s.hidden_size.unwrap_or(m.hidden_size);
+    m.num_attention_heads = s.num_attention_heads.unwrap_or(m.num_attention_heads);
+    m.intermediate_size = s.intermediate_size.unwrap_or(m.intermediate_size);
+    m.num_l_layers = s.num_l_layers.unwrap_or(m.num_l_layers);
+    m.num_pano_layers = s.num_pano_layers.unwrap_or(m.num_pano_layers);
+    m.num_x_layers = s.num_x_layers.unwrap_or(m.num_x_layers);
+    m.feat_dropout = s.feat_dropout.unwrap_or(m.feat_dropout);
+    if let Some(p) = s.dropout {
+        m.hidden_dropout_prob = p;
+        m.attention_probs_dropout_prob = p;
     }
     m
 }
@@ -114,24 +102,46 @@ pub fn optimizer(cfg: &Config) -> ModuleOptimizer {
         .init()
 }
 
-/// Builds the model: preset init (seeded), optional official checkpoint, stable parameter ids.
+/// Where the weights of [`build_model`] come from, after the seeded init.
+#[derive(Debug, Clone, Copy)]
+pub enum Weights<'a> {
+    /// Training: the official checkpoint `model.checkpoint` when set, else the init.
+    Config,
+    /// Evaluation and export: a file in the official key layout (a run checkpoint's
+    /// `model.safetensors`, an official `.pt`). Tensors it lacks keep their init: an error with
+    /// `strict`, else a warning.
+    File { path: &'a Path, strict: bool },
+}
+
+/// Builds the model of `cfg` with the sizes `mcfg` ([`model_config`]; a checkpoint's
+/// `model_config.json`): seeded init, the weights, stable parameter ids. Training, evaluation
+/// and export all build their model here.
 pub fn build_model(
     cfg: &Config,
     mcfg: &DuetConfig,
     device: &Device,
+    weights: Weights,
 ) -> Result<GlocalTextPathNavCMT> {
     mcfg.validate()?;
     device.seed(cfg.seed);
     let mut model = mcfg.init(device);
-    if !cfg.model.checkpoint.is_empty() {
-        let report = model
-            .load_official(Path::new(&cfg.model.checkpoint))
-            .with_context(|| format!("model.checkpoint = {:?}", cfg.model.checkpoint))?;
-        tracing::info!(
-            loaded = report.loaded.len(),
-            missing = report.missing.len(),
-            "initialised from official checkpoint"
-        );
+    match weights {
+        Weights::Config if !cfg.model.checkpoint.is_empty() => {
+            let path = Path::new(&cfg.model.checkpoint);
+            let report = model
+                .load_official(path)
+                .map_err(|source| TrainError::Pretrained {
+                    path: path.to_path_buf(),
+                    source,
+                })?;
+            tracing::info!(
+                loaded = report.loaded.len(),
+                missing = report.missing.len(),
+                "initialised from official checkpoint"
+            );
+        }
+        Weights::Config => {}
+        Weights::File { path, strict } => checkpoint::load_weights(path, &mut model, strict)?,
     }
     Ok(stable_param_ids(model))
 }
@@ -230,17 +240,6 @@ pub struct Trainer {
     pub orders: [OrderCache; 2],
 }
 
-/// The NaN guard's error.
-#[derive(Debug, thiserror::Error)]
-#[error(
-    "non-finite {what} ({value}) at iteration {iteration}; training stopped, the last good checkpoint is kept"
-)]
-pub struct NonFinite {
-    pub what: &'static str,
-    pub value: f64,
-    pub iteration: u64,
-}
-
 impl Trainer {
     /// Draws the next training batch (R2R or augmentation, with the configured sampling strategy)
     /// and runs one training rollout on it; returns the rollout and the batch's α.
@@ -317,7 +316,7 @@ impl Trainer {
         };
 
         // (a) teacher forcing
-        let imitation_only = cfg.train.algorithm == "imitation";
+        let imitation_only = cfg.train.algorithm == Algorithm::Imitation;
         let teacher_weight = if imitation_only {
             1.0
         } else {
@@ -341,31 +340,29 @@ impl Trainer {
 
         // NaN guard before anything touches the weights
         let Some(mut loss) = loss else {
-            bail!("iteration {it}: no loss (every label ignored?)")
+            return Err(TrainError::NoLoss { iteration: it });
         };
         if inject_nan {
             loss = loss.mul_scalar(f32::NAN);
         }
         let loss_value: f32 = loss.clone().into_scalar();
         if !loss_value.is_finite() {
-            return Err(NonFinite {
+            return Err(TrainError::NonFinite {
                 what: "loss",
                 value: loss_value as f64,
                 iteration: it,
-            }
-            .into());
+            });
         }
 
         // backward, clip, step
         let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
         let grad_norm = clip_grad_norm(&self.model, &mut grads, cfg.optim.clip_norm);
         if !grad_norm.is_finite() {
-            return Err(NonFinite {
+            return Err(TrainError::NonFinite {
                 what: "gradient norm",
                 value: grad_norm,
                 iteration: it,
-            }
-            .into());
+            });
         }
         // `step` consumes the module; the clone shares the tensors
         self.model = self.optim.step(cfg.optim.lr, self.model.clone(), grads);
@@ -381,12 +378,16 @@ impl Trainer {
 
 /// Appends one JSON line to `metrics.jsonl`.
 fn log_metrics(path: &Path, value: &serde_json::Value) -> Result<()> {
+    let io = |source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
     let mut f = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(path)
-        .with_context(|| format!("{}", path.display()))?;
-    writeln!(f, "{value}").with_context(|| format!("{}", path.display()))?;
+        .map_err(io)?;
+    writeln!(f, "{value}").map_err(io)?;
     Ok(())
 }
 
@@ -424,14 +425,13 @@ impl RunPaths {
         let dir = cfg.run_dir();
         Self {
             metrics: dir.join("metrics.jsonl"),
-            latest: dir.join("checkpoints").join("latest"),
+            latest: dir.join("checkpoints").join(checkpoint::LATEST),
             dir,
         }
     }
-    pub fn best(&self, key: &str) -> PathBuf {
-        self.dir
-            .join("checkpoints")
-            .join(format!("best_{}", key.replace('/', "_")))
+    /// `<run>/checkpoints/best_<key>` (`/` written `_`).
+    pub fn best(&self, key: &BestKey) -> PathBuf {
+        self.dir.join("checkpoints").join(key.dir_name())
     }
 }
 
@@ -439,21 +439,31 @@ impl RunPaths {
 pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
     let data = data::load(cfg, true)?;
     if data.train.is_empty() {
-        bail!(
-            "data.train_split {:?} has no instructions",
-            cfg.data.train_split
-        );
+        return Err(TrainError::Data {
+            file: data.root.join("R2R"),
+            problem: format!(
+                "data.train_split {:?} has no instructions",
+                cfg.data.train_split
+            ),
+        });
     }
-    let spec = DeviceSpec::parse(&cfg.device).map_err(anyhow::Error::msg)?;
-    let device = spec.device().map_err(anyhow::Error::msg)?.autodiff();
+    let device_error = |problem| TrainError::Device {
+        device: cfg.device.clone(),
+        problem,
+    };
+    let spec = DeviceSpec::parse(&cfg.device).map_err(device_error)?;
+    let device = spec.device().map_err(device_error)?.autodiff();
     let mcfg = model_config(cfg, data.vocab_size, data.features.dim());
     let paths = RunPaths::new(cfg);
-    let mut model = build_model(cfg, &mcfg, &device)?;
+    let mut model = build_model(cfg, &mcfg, &device, Weights::Config)?;
     let mut optim = optimizer(cfg);
     let mut state = TrainState::new(cfg.seed);
     if resume {
         if !paths.latest.join(checkpoint::STATE_FILE).is_file() {
-            bail!("--resume: no checkpoint at {}", paths.latest.display());
+            return Err(TrainError::checkpoint(
+                &paths.latest,
+                "--resume: no checkpoint (state.json) there",
+            ));
         }
         checkpoint::load_model(&paths.latest, &mut model)?;
         if paths.latest.join(checkpoint::OPTIM_FILE).is_file() {
@@ -461,11 +471,13 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
         }
         state = checkpoint::load_state(&paths.latest)?;
         if state.seed != cfg.seed {
-            bail!(
-                "--resume: checkpoint seed {} differs from config seed {}",
-                state.seed,
-                cfg.seed
-            );
+            return Err(TrainError::checkpoint(
+                &paths.latest,
+                format!(
+                    "--resume: checkpoint seed {} differs from config seed {}",
+                    state.seed, cfg.seed
+                ),
+            ));
         }
         truncate_metrics(&paths.metrics, state.step)?;
         tracing::info!(step = state.step, "resumed from {}", paths.latest.display());
@@ -497,22 +509,25 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
     })
 }
 
-/// Evaluates, logs, updates `latest` and the best checkpoints (SPL per `split/set` and the average
-/// SPL over val_unseen sets, the paper's criterion).
+/// Evaluates, logs, updates `latest` and the best checkpoints (SPL per split and set, and the
+/// average SPL over the val_unseen sets, the paper's criterion).
 fn eval_and_checkpoint(tr: &mut Trainer, paths: &RunPaths, config_toml: &str) -> Result<()> {
     let t0 = Instant::now();
     let valid = tr.model.valid();
     let dev = tr.device.clone().inner();
     let results = evaluate(&valid, &tr.data, &tr.cfg, &dev, false)?;
-    let mut keys: Vec<(String, f64)> = results.iter().map(|(k, m)| (k.clone(), m.spl)).collect();
+    let mut keys: Vec<(BestKey, f64)> = results
+        .iter()
+        .map(|(k, m)| (BestKey::Set(k.clone()), m.spl))
+        .collect();
     let unseen: Vec<f64> = results
         .iter()
-        .filter(|(k, _)| k.starts_with("val_unseen/"))
+        .filter(|(k, _)| k.split == "val_unseen")
         .map(|(_, m)| m.spl)
         .collect();
     if !unseen.is_empty() {
         keys.push((
-            "avg_val_unseen".into(),
+            BestKey::average("val_unseen"),
             unseen.iter().sum::<f64>() / unseen.len() as f64,
         ));
     }
@@ -544,9 +559,16 @@ fn eval_and_checkpoint(tr: &mut Trainer, paths: &RunPaths, config_toml: &str) ->
 pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
     let mut tr = setup(cfg, opts.resume)?;
     let paths = RunPaths::new(cfg);
-    std::fs::create_dir_all(&paths.dir).with_context(|| format!("{}", paths.dir.display()))?;
-    let config_toml = toml::to_string(cfg).context("serialising config")?;
-    obvln_io::atomic_write_bytes(&paths.dir.join("config.toml"), config_toml.as_bytes())?;
+    std::fs::create_dir_all(&paths.dir).map_err(|source| TrainError::Io {
+        path: paths.dir.clone(),
+        source,
+    })?;
+    let config_file = paths.dir.join("config.toml");
+    let config_toml = toml::to_string(cfg).map_err(|e| TrainError::Io {
+        path: config_file.clone(),
+        source: std::io::Error::other(format!("serialising the config: {e}")),
+    })?;
+    obvln_io::atomic_write_bytes(&config_file, config_toml.as_bytes())?;
     if tr.state.step == 0 && cfg.train.eval_first {
         eval_and_checkpoint(&mut tr, &paths, &config_toml)?;
     }

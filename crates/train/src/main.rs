@@ -1,9 +1,10 @@
-//! `train --config configs/duet_obvln.toml [--resume]`: fine-tune DUET with ObVLN.
+//! `train --config duet_obvln.toml [--resume]`: fine-tune DUET with ObVLN. A bare config name is
+//! looked up in `configs/` (`--help` lists the shipped ones).
 
 use std::path::PathBuf;
 
 use anyhow::Result;
-use clap::Parser;
+use clap::{CommandFactory, FromArgMatches, Parser};
 
 #[derive(Parser)]
 #[command(
@@ -11,7 +12,8 @@ use clap::Parser;
     about = "Fine-tune DUET on R2R + R2R-UNO (Basic, +OE, +ObVLN)"
 )]
 struct Cli {
-    /// TOML configuration (see configs/).
+    /// TOML configuration: a path, or the name of a shipped config (`duet_obvln.toml`, `.toml`
+    /// optional), looked up in ./configs and the workspace's configs/.
     #[arg(long)]
     config: PathBuf,
     /// Continue from <runs_dir>/<name>/checkpoints/latest.
@@ -37,6 +39,20 @@ struct Cli {
     no_progress: bool,
 }
 
+/// `--help`'s epilogue: the shipped configs with their first comment line.
+fn shipped_configs_help() -> String {
+    let shipped = train::config::shipped_configs(&train::config::config_dirs());
+    if shipped.is_empty() {
+        return "No shipped configs found (./configs or the workspace's configs/).".into();
+    }
+    let width = shipped.iter().map(|c| c.name.len()).max().unwrap_or(0);
+    let mut s = String::from("Shipped configs (--config NAME):\n");
+    for c in shipped {
+        s.push_str(&format!("  {:<width$}  {}\n", c.name, c.summary));
+    }
+    s
+}
+
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -45,8 +61,12 @@ fn main() -> Result<()> {
         )
         .with_writer(std::io::stderr)
         .init();
-    let cli = Cli::parse();
-    let mut cfg = train::Config::load(&cli.config)?;
+    let matches = Cli::command()
+        .after_help(shipped_configs_help())
+        .get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    let config = train::config::resolve_config(&cli.config, &train::config::config_dirs())?;
+    let mut cfg = train::Config::load(&config)?;
     if let Some(d) = cli.device {
         cfg.device = d;
     }
@@ -59,7 +79,7 @@ fn main() -> Result<()> {
     if let Some(s) = cli.seed {
         cfg.seed = s;
     }
-    cfg.validate(&cli.config)?;
+    cfg.validate(&config)?;
     let opts = train::RunOptions {
         resume: cli.resume,
         stop_after: cli.stop_after,

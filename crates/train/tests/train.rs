@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use train::{Config, RunOptions};
+use train::{Config, RunOptions, TrainError};
 
 /// The burn device RNG is process-global: tests that train must not run concurrently.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -41,6 +41,7 @@ max_instr_len = 40
 max_eval_episodes = 4
 [model]
 preset = "tiny"
+[model.duet]
 hidden_size = 32
 intermediate_size = 64
 [agent]
@@ -148,10 +149,13 @@ fn nan_loss_stops_and_keeps_last_good_checkpoint() {
         },
     )
     .unwrap_err();
-    let nf = err
-        .downcast_ref::<train::NonFinite>()
-        .unwrap_or_else(|| panic!("{err:#}"));
-    assert_eq!((nf.what, nf.iteration), ("loss", 4));
+    let TrainError::NonFinite {
+        what, iteration, ..
+    } = err
+    else {
+        panic!("{err}")
+    };
+    assert_eq!((what, iteration), ("loss", 4));
     let latest = cfg.run_dir().join("checkpoints").join("latest");
     let st = train::checkpoint::load_state(&latest).unwrap();
     assert_eq!(st.step, 3, "the checkpoint of iteration 3 is kept");
@@ -170,7 +174,16 @@ fn nan_loss_stops_and_keeps_last_good_checkpoint() {
     let mut cfg = cfg;
     cfg.optim.lr = f64::INFINITY;
     let err = train::run(&cfg, &RunOptions::default()).unwrap_err();
-    assert!(err.downcast_ref::<train::NonFinite>().is_some(), "{err:#}");
+    assert!(
+        matches!(
+            err,
+            TrainError::NonFinite {
+                what: "loss" | "gradient norm",
+                ..
+            }
+        ),
+        "{err}"
+    );
     assert!(!cfg.run_dir().join("checkpoints").join("latest").exists());
 }
 
@@ -183,9 +196,9 @@ fn missing_data_lists_what_is_absent() {
         "x",
         "",
     );
-    let err = train::run(&cfg, &RunOptions::default())
-        .unwrap_err()
-        .to_string();
+    let err = train::run(&cfg, &RunOptions::default()).unwrap_err();
+    assert!(matches!(err, TrainError::Data { .. }), "{err}");
+    let err = err.to_string();
     for what in [
         "connectivity",
         "R2R_train",
@@ -206,8 +219,9 @@ fn libtorch_cpu_matches_flex() {
     let runs = tmp.path().join("runs");
     let extra = "";
     let mut base = config(&root, &runs, "flex", extra);
-    base.model.dropout = Some(0.0);
-    base.model.feat_dropout = Some(0.0);
+    let train::ModelKind::Duet(sizes) = &mut base.model.kind;
+    sizes.dropout = Some(0.0);
+    sizes.feat_dropout = Some(0.0);
     base.train.iterations = 3;
     base.train.eval_interval = 100;
     // same initial weights on both backends: init on flex, export, load on each
