@@ -231,3 +231,30 @@ pub fn run_checkpoint(run: &Path, name: Option<&Path>) -> Result<PathBuf> {
         .find(|p| p.is_dir())
         .ok_or_else(|| TrainError::checkpoint(&dir, format!("no checkpoint ({best} or {LATEST})")))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::EvalSet;
+
+    #[test]
+    fn best_keys_are_their_strings() {
+        let avg = BestKey::average("val_unseen");
+        let set = BestKey::Set(ResultKey::new("val_unseen", EvalSet::Block(1)));
+        assert_eq!(avg.to_string(), "avg_val_unseen");
+        assert_eq!(avg.dir_name(), "best_avg_val_unseen");
+        assert_eq!(set.dir_name(), "best_val_unseen_block1");
+        for k in [&avg, &set] {
+            assert_eq!(&k.to_string().parse::<BestKey>().unwrap(), k);
+        }
+        assert!("latest".parse::<BestKey>().is_err());
+        // state.json keeps its former layout (string keys, in string order)
+        let mut st = TrainState::new(3);
+        st.best.insert(set.clone(), (10.0, 2));
+        st.best.insert(avg.clone(), (5.0, 4));
+        let text = serde_json::to_string(&st.best).unwrap();
+        assert_eq!(text, r#"{"avg_val_unseen":[5.0,4],"val_unseen/block1":[10.0,2]}"#);
+        let back: TrainState = serde_json::from_str(&serde_json::to_string(&st).unwrap()).unwrap();
+        assert_eq!(back, st);
+    }
+}
