@@ -253,7 +253,10 @@ mod tests {
         st.best.insert(set.clone(), (10.0, 2));
         st.best.insert(avg.clone(), (5.0, 4));
         let text = serde_json::to_string(&st.best).unwrap();
-        assert_eq!(text, r#"{"avg_val_unseen":[5.0,4],"val_unseen/block1":[10.0,2]}"#);
+        assert_eq!(
+            text,
+            r#"{"avg_val_unseen":[5.0,4],"val_unseen/block1":[10.0,2]}"#
+        );
         let back: TrainState = serde_json::from_str(&serde_json::to_string(&st).unwrap()).unwrap();
         assert_eq!(back, st);
     }

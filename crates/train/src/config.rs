@@ -453,10 +453,18 @@ impl Config {
 
     /// Parses and validates TOML text; `file` names the source in errors.
     pub fn from_toml(text: &str, file: &Path) -> Result<Config, ConfigError> {
-        let c: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            file: file.into(),
-            key: error_key(&e),
-            message: e.to_string().trim_end().to_string(),
+        let c: Config = toml::from_str(text).map_err(|e| {
+            let key = error_key(&e);
+            let mut message = e.to_string().trim_end().to_string();
+            if key.as_deref() == Some("model") && e.message().starts_with("unknown field") {
+                message
+                    .push_str("\n(the sizes of a model are in [model.<kind>], e.g. [model.duet])");
+            }
+            ConfigError::Parse {
+                file: file.into(),
+                key,
+                message,
+            }
         })?;
         c.validate(file)?;
         Ok(c)
@@ -775,7 +783,10 @@ mod tests {
         let e = parse("[model]\nhidden_size = 32\n")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("hidden_size") && e.contains("duet"), "{e}");
+        assert!(
+            e.contains("hidden_size") && e.contains("[model.duet]"),
+            "{e}"
+        );
         let e = parse("[model.duet]\nhidden_sise = 32\n")
             .unwrap_err()
             .to_string();
