@@ -35,18 +35,18 @@ fn help_lists_the_shipped_configs() {
 fn a_bare_config_name_resolves_to_configs() {
     let tmp = tempfile::tempdir().unwrap();
     // `--config demo` is configs/demo.toml, from the workspace root (./configs) and from
-    // elsewhere (the configs/ of the workspace the binary was built in); the invalid device
+    // elsewhere (the configs/ of the workspace the binary was built in); the invalid run-name
     // override stops the run right after the config is read
     for cwd in [workspace(), tmp.path().to_path_buf()] {
         let out = train()
-            .args(["--config", "demo", "--device", "zz-bogus"])
+            .args(["--config", "demo", "--name", "zz/bogus"])
             .current_dir(&cwd)
             .output()
             .unwrap();
         assert!(!out.status.success());
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(
-            err.contains("configs/demo.toml: key `device`") && err.contains("zz-bogus"),
+            err.contains("configs/demo.toml: key `name`") && err.contains("zz/bogus"),
             "from {}: {err}",
             cwd.display()
         );
