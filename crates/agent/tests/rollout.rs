@@ -27,16 +27,7 @@ struct TestWorld {
 
 fn test_world(tmp: &Path) -> TestWorld {
     let root = tmp.join("synthetic");
-    let cfg = obvln_synth::SynthConfig {
-        seed: 11,
-        buildings: 3,
-        val_unseen_buildings: 1,
-        paths_per_building: 4,
-        val_seen_paths_per_building: 1,
-        val_unseen_paths_per_building: 2,
-        dim: 16,
-        ..obvln_synth::SynthConfig::default()
-    };
+    let cfg = obvln_synth::SynthConfig::small(11);
     obvln_synth::generate(&cfg, &root).unwrap();
     let tok = BertTokenizer::from_data_dir(&root).unwrap();
     let paths = load_splits(&root.join("R2R"), &["train"]).unwrap();
@@ -55,18 +46,6 @@ fn test_world(tmp: &Path) -> TestWorld {
         train: construct_instrs(&paths, 40, Some(&tok)).unwrap(),
         blocks: BlockSets::load(&root.join("R2R-UNO"), &[1, 2, 3]).unwrap(),
     }
-}
-
-fn is_walk(w: &TestWorld, ep: &Episode, nodes: &[String]) -> bool {
-    let g = &w.world.scene(&ep.scan).unwrap().graph;
-    nodes.windows(2).all(|win| {
-        let (a, b) = (g.index(&win[0]).unwrap(), g.index(&win[1]).unwrap());
-        let blocked = ep
-            .blocked
-            .iter()
-            .any(|[x, y]| (x == &win[0] && y == &win[1]) || (x == &win[1] && y == &win[0]));
-        g.has_edge(a, b) && !blocked
-    })
 }
 
 #[test]
@@ -138,7 +117,7 @@ fn rollout_teacher_follows_path_and_all_trajectories_are_walks() {
                 let flat: Vec<String> = segs.concat();
                 assert_eq!(flat[0], ep.path[0]);
                 assert!(
-                    is_walk(&w, ep, &flat),
+                    w.world.is_walk(ep, &flat),
                     "{graph:?} {fb:?} {}: not a walk: {flat:?}",
                     ep.instr_id
                 );

@@ -189,6 +189,25 @@ impl World {
     pub fn scenes(&self) -> &BTreeMap<String, Arc<Scene>> {
         &self.scenes
     }
+
+    /// Whether `nodes` is a walk on the episode's obstructed graph: every consecutive pair is an
+    /// edge of its scan that the episode does not block (an unknown scan or node is no walk).
+    pub fn is_walk(&self, ep: &Episode, nodes: &[String]) -> bool {
+        let Ok(scene) = self.scene(&ep.scan) else {
+            return false;
+        };
+        let g = &scene.graph;
+        nodes.windows(2).all(|w| {
+            let (Some(a), Some(b)) = (g.index(&w[0]), g.index(&w[1])) else {
+                return false;
+            };
+            let blocked = ep
+                .blocked
+                .iter()
+                .any(|[x, y]| (x == &w[0] && y == &w[1]) || (x == &w[1] && y == &w[0]));
+            g.has_edge(a, b) && !blocked
+        })
+    }
 }
 
 struct Slot {

@@ -91,6 +91,21 @@ impl SynthConfig {
         }
     }
 
+    /// A world small enough for tests on flex: 3 buildings (1 held out), dim 16, 4 train paths,
+    /// 1 val_seen and 2 val_unseen paths per building.
+    pub fn small(seed: u64) -> Self {
+        SynthConfig {
+            seed,
+            buildings: 3,
+            val_unseen_buildings: 1,
+            paths_per_building: 4,
+            val_seen_paths_per_building: 1,
+            val_unseen_paths_per_building: 2,
+            dim: 16,
+            ..SynthConfig::default()
+        }
+    }
+
     fn validate(&self) -> Result<(), SynthError> {
         let bad = |problem: String| Err(SynthError::Config { problem });
         if self.buildings == 0 {

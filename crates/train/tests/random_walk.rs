@@ -8,16 +8,7 @@ use train::Config;
 fn setup(tmp: &Path, graph: &str, fidelity: &str) -> (Config, train::data::Data) {
     let root = tmp.join("synthetic");
     if !root.exists() {
-        let cfg = obvln_synth::SynthConfig {
-            seed: 11,
-            buildings: 3,
-            val_unseen_buildings: 1,
-            paths_per_building: 4,
-            val_seen_paths_per_building: 1,
-            val_unseen_paths_per_building: 2,
-            dim: 16,
-            ..obvln_synth::SynthConfig::default()
-        };
+        let cfg = obvln_synth::SynthConfig::small(11);
         obvln_synth::generate(&cfg, &root).unwrap();
     }
     let text = format!(
@@ -29,18 +20,6 @@ fn setup(tmp: &Path, graph: &str, fidelity: &str) -> (Config, train::data::Data)
     let cfg = Config::from_toml(&text, Path::new("t.toml")).unwrap();
     let data = train::data::load(&cfg, true).unwrap();
     (cfg, data)
-}
-
-fn is_walk(data: &train::data::Data, ep: &obvln_env::Episode, nodes: &[String]) -> bool {
-    let g = &data.world.scene(&ep.scan).unwrap().graph;
-    nodes.windows(2).all(|w| {
-        let (a, b) = (g.index(&w[0]).unwrap(), g.index(&w[1]).unwrap());
-        let blocked = ep
-            .blocked
-            .iter()
-            .any(|[x, y]| (x == &w[0] && y == &w[1]) || (x == &w[1] && y == &w[0]));
-        g.has_edge(a, b) && !blocked
-    })
 }
 
 #[test]
@@ -62,7 +41,7 @@ fn random_walk_baseline_walks_the_obstructed_graph_for_the_path_hop_count() {
         assert_eq!(id, &ep.instr_id);
         assert_eq!(traj[0], ep.path[0]);
         assert_eq!(traj.len(), ep.r2r_path.len(), "{id}: one move per path hop");
-        assert!(is_walk(&data, ep, traj), "{id}: not a walk: {traj:?}");
+        assert!(data.world.is_walk(ep, traj), "{id}: not a walk: {traj:?}");
         assert!(
             m.trajectory_lengths > 0.0 && m.nav_error.is_finite(),
             "{id}: {m:?}"

@@ -13,16 +13,7 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 
 fn world(dir: &Path) -> PathBuf {
     let root = dir.join("synthetic");
-    let cfg = obvln_synth::SynthConfig {
-        seed: 3,
-        buildings: 3,
-        val_unseen_buildings: 1,
-        paths_per_building: 4,
-        val_seen_paths_per_building: 1,
-        val_unseen_paths_per_building: 2,
-        dim: 16,
-        ..obvln_synth::SynthConfig::default()
-    };
+    let cfg = obvln_synth::SynthConfig::small(3);
     obvln_synth::generate(&cfg, &root).expect("synthetic world");
     root
 }
