@@ -1,6 +1,9 @@
 //! R2R annotations (raw `R2R_<split>.json`, DUET `R2R_<split>_enc.json`, PREVALENT augmentation,
 //! DUET pretraining `*.jsonl`) and the R2R-UNO block lists (`block_edge_list.json`,
-//! `block_{x}_edge_list.json`). Formats: data.md §3 and §5.
+//! `block_{x}_edge_list.json`). Readers: `load_instr_datasets` / `construct_instrs` of
+//! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/data_utils.py>; writers of
+//! the block lists: `R2R-UNO/step00_block_edge.py` and `VLN-DUET/preprocess/get_block_data.py` of
+//! <https://github.com/honghd16/ObstructedVLN/tree/93a593c>.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs;

@@ -265,7 +265,7 @@ mod tests {
     #[test]
     fn bert_uncased_reference_encoding() {
         let Some(tok) = real() else { return };
-        // Expected ids from HuggingFace bert-base-uncased (stack.md).
+        // Expected ids: what HuggingFace's bert-base-uncased tokenizer gives.
         let ids = tok
             .encode_instruction(
                 "Walk down the hall and stop at the door.",

@@ -1,4 +1,8 @@
-//! MatterSim discretised viewing angles and the angle features of DUET / HAMT (data.md §2).
+//! MatterSim discretised viewing angles (`Simulator::setHeadingElevation` of
+//! <https://github.com/peteanderson80/Matterport3DSimulator/blob/589d091/src/lib/MatterSim.cpp>)
+//! and the angle features of DUET / HAMT (`angle_feature`, `get_point_angle_feature` of
+//! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/utils/data.py> and
+//! <https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/r2r/data_utils.py>).
 
 use std::f64::consts::{PI, TAU};
 

@@ -1,5 +1,8 @@
 //! Navigable candidates of a viewpoint, computed from connectivity alone, exactly as MatterSim's
-//! discretised simulator and DUET's `make_candidate` sweep produce them (data.md §2, duet.md §4.1–4.2).
+//! discretised simulator (`Simulator::populateNavigable` of
+//! <https://github.com/peteanderson80/Matterport3DSimulator/blob/589d091/src/lib/MatterSim.cpp>)
+//! and DUET's `R2RNavBatch.make_candidate` sweep
+//! (<https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/env.py>) produce them.
 //!
 //! Two implementations: [`sweep_candidates`] ports the 36-view loop over
 //! `Simulator::populateNavigable` (float32 positions and the float32 vector maths of MatterSim),
@@ -203,8 +206,9 @@ pub fn sweep_candidates(layout: &ScanLayout, at: usize) -> Vec<Candidate> {
     out
 }
 
-/// The closed form of data.md §2: `pointId = round(θ/30°) mod 12 + 12·row(φ)`, order by the first
-/// heading step `k` with `|wrap(θ − 30k)| ≤ 40°` then by angular distance to `(30k, −30°)`.
+/// The closed form of [`sweep_candidates`] (derived here; the reference only sweeps):
+/// `pointId = round(θ/30°) mod 12 + 12·row(φ)`, order by the first heading step `k` with
+/// `|wrap(θ − 30k)| ≤ 40°` then by angular distance to `(30k, −30°)`.
 /// `idx` is recovered by ranking the neighbours visible in view `pointId`.
 pub fn closed_form_candidates(layout: &ScanLayout, at: usize) -> Vec<Candidate> {
     let here = layout.positions[at];

@@ -1,5 +1,8 @@
 //! The batched environment: episodes, agent state, observations, teacher, bookkeeping
-//! (DUET `R2RNavBatch`, ObVLN `DynamicBatch` / `AugBatch`; duet.md §4, §7.2, §7.5).
+//! (`R2RNavBatch` of <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/env.py>,
+//! `DynamicBatch` of ObstructedVLN's `map_nav_src/r2r/dyenv.py` and
+//! `map_nav_src_obvln/r2r/dyenv.py`, `AugBatch` of `map_nav_src_obvln/r2r/augenv.py`, all under
+//! <https://github.com/honghd16/ObstructedVLN/tree/93a593c/VLN-DUET>).
 
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -1,4 +1,7 @@
-//! Observations: plain data, model-agnostic (duet.md §4.2–4.3, §7.5–7.6).
+//! Observations: plain data, model-agnostic, as `R2RNavBatch._get_obs` / `make_candidate` of
+//! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/env.py> return them, plus the
+//! seen nodes of ObVLN's `r2r/dyenv.py` and `r2r/augenv.py`
+//! (<https://github.com/honghd16/ObstructedVLN/tree/93a593c/VLN-DUET/map_nav_src_obvln>).
 
 use obvln_data::features::ViewFeatures;
 
@@ -35,7 +38,8 @@ pub struct CandidateObs {
     pub idx: usize,
 }
 
-/// A blocked neighbour, observed as a virtual ("seen") node (duet.md §7.5).
+/// A blocked neighbour, observed as a virtual ("seen") node (an `ob['seen_node']` entry of ObVLN's
+/// `DynamicBatch.make_candidate` / `AugBatch.make_candidate`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SeenNode {
     /// `"seen_node_{current}_{idx}"`.

@@ -1,6 +1,7 @@
-//! DUET's `scanvp_candview_relangles.json` (data.md §2): `"<scan>_<vp>"` →
-//! `{next_vp: [viewidx, rel_angle_dist, rel_heading, rel_elevation]}`, next viewpoints in candidate
-//! order, one key per included viewpoint (isolated ones map to `{}`).
+//! DUET's `scanvp_candview_relangles.json` (read by `ReverieTextPathData` in
+//! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/pretrain_src/data/dataset.py>):
+//! `"<scan>_<vp>"` → `{next_vp: [viewidx, rel_angle_dist, rel_heading, rel_elevation]}`, next
+//! viewpoints in candidate order, one key per included viewpoint (isolated ones map to `{}`).
 
 use serde_json::{Map, Value};
 

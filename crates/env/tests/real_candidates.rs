@@ -1,5 +1,6 @@
 //! Candidates on the 90 real scans (needs VLN_DATA_DIR): the sweep port and the closed form agree,
-//! and the counts match data.md §9.
+//! and the counts are those the released connectivity files give (10,567 included viewpoints,
+//! 42,936 candidates).
 
 use std::collections::BTreeMap;
 

@@ -1,4 +1,5 @@
-//! MatterSim heading / elevation conventions (data.md §2).
+//! MatterSim heading / elevation conventions (`Simulator::populateNavigable` of
+//! <https://github.com/peteanderson80/Matterport3DSimulator/blob/589d091/src/lib/MatterSim.cpp>).
 
 use std::f64::consts::PI;
 

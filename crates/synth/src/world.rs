@@ -132,7 +132,8 @@ pub fn wrap(a: f64) -> f64 {
 pub use obvln_graph::heading_elevation;
 
 /// The discrete view (`k + 12 r`) a target at (heading, elevation) falls in — the closed form of
-/// MatterSim's discretised `make_candidate` pointId (data.md §2).
+/// the `pointId` that `R2RNavBatch.make_candidate` of
+/// <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/env.py> picks.
 pub fn view_index(heading: f64, elevation: f64) -> usize {
     let k = ((heading / STEP).round() as i64).rem_euclid(12) as usize;
     let deg15 = 15.0 * PI / 180.0;

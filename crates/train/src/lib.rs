@@ -321,7 +321,9 @@ impl Trainer {
         )
     }
 
-    /// One DUET dagger iteration (duet.md §5.1), top to bottom:
+    /// One DUET dagger iteration (`Seq2SeqAgent.train` of
+    /// <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/agent_base.py>),
+    /// top to bottom:
     /// zero loss → teacher-forced rollout on a new batch (weight `ml_weight`) → sampled rollout on
     /// another new batch (weight 1) → NaN guard → one backward → global grad-norm clip → AdamW step.
     pub fn train_iteration(&mut self, inject_nan: bool) -> Result<IterStats> {

@@ -1,7 +1,10 @@
-//! The agent's topological map: `FloydGraph` and `GraphMap` of the reference
-//! (`models/graph_utils.py` in VLN-DUET and in ObstructedVLN's `map_nav_src_obvln`).
+//! The agent's topological map: `FloydGraph` and `GraphMap` of
+//! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/graph_utils.py> and of
+//! `models/graph_utils.py` in ObVLN's
+//! <https://github.com/honghd16/ObstructedVLN/tree/93a593c/VLN-DUET/map_nav_src_obvln>
+//! (virtual nodes: `GraphMap.update_graph`, `GraphMap.connect_virtual`).
 //!
-//! Replicated exactly, quirks included (duet.md §4.4, §7.6): distances default to the sentinel
+//! Replicated exactly, quirks included: distances default to the sentinel
 //! 95959595, `update(k)` relaxes only through `k`, `path()` returns `[y]` for never-connected pairs,
 //! node embeddings are `[sum, count]` entries that may be shared between nodes.
 //! This module has no burn imports: the embedding type is a parameter ([`Embed`]).
@@ -14,7 +17,8 @@ pub const SENTINEL: f64 = 95959595.0;
 pub const MAX_DIST: f64 = 30.0;
 /// `MAX_STEP` of the reference position features.
 pub const MAX_STEP: f64 = 10.0;
-/// Nodes at map distance ≥ this from the current node are unreachable virtual nodes (§7.6).
+/// Nodes at map distance ≥ this from the current node are unreachable virtual nodes (ObVLN's
+/// `GMapNavAgent._nav_gmap_variable` and `GMapNavAgent._teacher_action_r4r`).
 pub const UNREACHABLE: f64 = 1e7;
 
 /// Incremental Floyd graph (`FloydGraph`).
@@ -142,14 +146,16 @@ impl Embed for Vec<f64> {
 
 /// A reference `[sum, count]` list. `cell` indexes the sum tensor: the reference accumulates with
 /// an in-place `+=` on a view of the panorama output, so two entries created from the same token
-/// of the same step share one sum (the seen-node quirk of §7.6).
+/// of the same step share one sum (the seen-node quirk of ObVLN's `GMapNavAgent.rollout`: every
+/// seen node accumulates the first seen-node token).
 #[derive(Debug, Clone, Copy)]
 struct Entry {
     cell: usize,
     count: usize,
 }
 
-/// A seen (virtual) node as observed at the current node (§7.5).
+/// A seen (virtual) node as observed at the current node (an `ob['seen_node']` entry of ObVLN's
+/// `DynamicBatch.make_candidate` / `AugBatch.make_candidate`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SeenNode {
     pub id: String,

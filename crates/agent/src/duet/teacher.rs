@@ -1,4 +1,9 @@
-//! Teacher actions (`_teacher_action_r4r`, expert policy "spl"; duet.md §4.6, §7.3, §7.6).
+//! Teacher actions, expert policy "spl": `GMapNavAgent._teacher_action_r4r` of DUET
+//! (<https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/agent.py>), of +OE
+//! (<https://github.com/honghd16/ObstructedVLN/blob/93a593c/VLN-DUET/map_nav_src/r2r/agent.py>)
+//! and of ObVLN
+//! <https://github.com/honghd16/ObstructedVLN/blob/93a593c/VLN-DUET/map_nav_src_obvln/r2r/agent.py>
+//! (the same function with the virtual-node rules).
 
 use super::graph_map::UNREACHABLE;
 pub use crate::rollout::IGNORE;

@@ -247,7 +247,7 @@ fn real_r2r_counts() {
         return;
     };
     let dir = data.join("R2R");
-    // data.md §9: paths 4,675 / 340 / 783, instructions 14,039 / 1,021 / 2,349.
+    // The released R2R files: paths 4,675 / 340 / 783, instructions 14,039 / 1,021 / 2,349.
     for (split, paths, instrs) in [
         ("train", 4675, 14039),
         ("val_seen", 340, 1021),
