@@ -12,7 +12,7 @@ use obvln_data::annotations::{BlockSets, InstructionItem, construct_instrs, load
 use obvln_data::features::{InpaintStore, SafetensorsFeatureStore};
 use obvln_data::tokenizer::BertTokenizer;
 use obvln_duet::DuetConfig;
-use obvln_env::{EnvConfig, Episode, Fidelity, NavEnv, World, block_episode, r2r_episode};
+use obvln_env::{EnvConfig, Fidelity, NavEnv, World, block_episode, r2r_episode};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
