@@ -11,21 +11,6 @@ use common::*;
 use obvln_agent::duet::panorama::{PanoramaBatch, panorama_tokens};
 use obvln_env::{EnvConfig, NavEnv};
 
-const DEG: f64 = PI / 180.0;
-
-fn af(h: f64, e: f64) -> [f32; 4] {
-    [
-        h.sin() as f32,
-        h.cos() as f32,
-        e.sin() as f32,
-        e.cos() as f32,
-    ]
-}
-
-fn close4(a: [f32; 4], b: [f32; 4]) -> bool {
-    a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 2e-6)
-}
-
 #[test]
 fn tokens_are_candidates_then_the_unused_views() {
     let (_d, world) = toy_world();

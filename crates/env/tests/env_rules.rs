@@ -9,21 +9,6 @@ use std::sync::Arc;
 use common::*;
 use obvln_env::{EnvConfig, EnvError, Fidelity, NavEnv, Observation};
 
-const DEG: f64 = PI / 180.0;
-
-fn af(h: f64, e: f64) -> [f32; 4] {
-    [
-        h.sin() as f32,
-        h.cos() as f32,
-        e.sin() as f32,
-        e.cos() as f32,
-    ]
-}
-
-fn close4(a: [f32; 4], b: [f32; 4]) -> bool {
-    a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 2e-6)
-}
-
 fn close3(a: [f64; 3], b: [f64; 3]) -> bool {
     a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-6)
 }

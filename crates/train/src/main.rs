@@ -54,13 +54,7 @@ fn shipped_configs_help() -> String {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    obvln_io::init_logging();
     let matches = Cli::command()
         .after_help(shipped_configs_help())
         .get_matches();

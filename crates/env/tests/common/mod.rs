@@ -7,6 +7,22 @@ use std::sync::Arc;
 
 use obvln_data::features::{FeatureError, FeatureStore, InpaintStore, NUM_VIEWS, ViewFeatures};
 
+pub const DEG: f64 = std::f64::consts::PI / 180.0;
+
+/// The angle feature `[sin h, cos h, sin e, cos e]`, computed here from the angles.
+pub fn af(h: f64, e: f64) -> [f32; 4] {
+    [
+        h.sin() as f32,
+        h.cos() as f32,
+        e.sin() as f32,
+        e.cos() as f32,
+    ]
+}
+
+pub fn close4(a: [f32; 4], b: [f32; 4]) -> bool {
+    a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 2e-6)
+}
+
 /// Feature of view `ix` at a panorama tagged `tag`: `[tag, ix]` (dim 2).
 pub fn tagged(tag: f32) -> ViewFeatures {
     (0..NUM_VIEWS)
