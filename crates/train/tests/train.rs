@@ -225,7 +225,7 @@ fn libtorch_cpu_matches_flex() {
     base.model.checkpoint = init.display().to_string();
     let mut tch = base.clone();
     tch.name = "tch".into();
-    tch.device = "tch-cpu".into();
+    tch.device = train::DeviceSpec::TchCpu;
     train::run(&base, &RunOptions::default()).unwrap();
     train::run(&tch, &RunOptions::default()).unwrap();
     let a = train_lines(&base.run_dir());
