@@ -6,6 +6,13 @@ use obvln_duet::pano_encoder::MultiheadAttention;
 use obvln_duet::{DuetConfig, FusePlan, LanguageInput, NavigationInput, PanoramaInput};
 use obvln_vlnbert::test_devices;
 
+/// burn's device RNG is process-global: tests that draw from it (or seed it) run one at a time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 const NINF: f32 = f32::NEG_INFINITY;
 
 fn t2(v: Vec<f32>, s: [usize; 2], d: &Device) -> Tensor<2> {
@@ -16,6 +23,7 @@ fn t2(v: Vec<f32>, s: [usize; 2], d: &Device) -> Tensor<2> {
 /// 12, 10 (visited), 13; node 14 only reachable by backtracking; slot 6 is padding.
 #[test]
 fn fused_logits_follow_the_official_scatter() {
+    let _serial = serial();
     for (name, device) in test_devices() {
         let vp =
             |v: &[i64]| -> Vec<Option<i64>> { v.iter().map(|&x| (x >= 0).then_some(x)).collect() };
@@ -39,6 +47,7 @@ fn fused_logits_follow_the_official_scatter() {
 
 #[test]
 fn fused_logits_are_differentiable() {
+    let _serial = serial();
     let device = Device::flex().autodiff();
     let vp = |v: &[i64]| -> Vec<Option<i64>> { v.iter().map(|&x| (x >= 0).then_some(x)).collect() };
     let plan = FusePlan::new(
@@ -86,6 +95,7 @@ fn fused_logits_are_differentiable() {
 /// scores = x xᵀ/√2; key padding gives −inf.
 #[test]
 fn pano_attention_matches_hand_computation() {
+    let _serial = serial();
     let mut c = DuetConfig::tiny();
     c.bert.hidden_size = 2;
     c.bert.num_attention_heads = 1;
@@ -129,6 +139,7 @@ fn pano_attention_matches_hand_computation() {
 /// Text padding uses −10000, not −inf: even an all-padded row stays finite.
 #[test]
 fn language_mask_is_additive_minus_10000() {
+    let _serial = serial();
     for (name, device) in test_devices() {
         device.seed(5);
         let model = DuetConfig::tiny().init(&device);
@@ -158,6 +169,7 @@ fn language_mask_is_additive_minus_10000() {
 /// A tiny model end to end: −inf exactly at visited/padded map slots and non-candidate local slots.
 #[test]
 fn navigation_masks_logits_as_the_reference() {
+    let _serial = serial();
     let c = DuetConfig::tiny();
     for (name, device) in test_devices() {
         device.seed(9);

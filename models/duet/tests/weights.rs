@@ -7,6 +7,13 @@ use obvln_duet::{DuetConfig, GlocalTextPathNavCMT};
 use obvln_vlnbert::parity::{HostTensor, read_safetensors};
 use obvln_vlnbert::test_devices;
 
+/// burn's device RNG is process-global: tests that draw from it (or seed it) run one at a time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// This package's directory, read at run time (cargo sets it for tests): a test binary reused
 /// from a shared target dir built in another checkout must still read this checkout's fixtures.
 fn manifest_dir() -> std::path::PathBuf {
@@ -46,6 +53,7 @@ fn export_map(
 
 #[test]
 fn base_export_has_exactly_the_official_keys_and_shapes() {
+    let _serial = serial();
     let device = Device::flex();
     device.seed(1);
     let model = DuetConfig::base().init(&device);
@@ -73,6 +81,7 @@ fn base_export_has_exactly_the_official_keys_and_shapes() {
 
 #[test]
 fn export_uses_pytorch_layouts_and_spec_init() {
+    let _serial = serial();
     let device = Device::flex();
     device.seed(7);
     let c = DuetConfig::tiny();
@@ -132,6 +141,7 @@ fn export_uses_pytorch_layouts_and_spec_init() {
 
 #[test]
 fn load_export_reload_round_trip_is_bit_identical() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     for (name, device) in test_devices() {
         device.seed(11);
@@ -165,6 +175,7 @@ fn load_export_reload_round_trip_is_bit_identical() {
 
 #[test]
 fn partial_file_reports_missing_and_unused_keys() {
+    let _serial = serial();
     let device = Device::flex();
     device.seed(3);
     let c = DuetConfig::tiny();
@@ -214,6 +225,7 @@ fn partial_file_reports_missing_and_unused_keys() {
 
 #[test]
 fn shape_mismatch_is_an_error() {
+    let _serial = serial();
     let device = Device::flex();
     let model = DuetConfig::tiny().init(&device);
     let dir = tempfile::tempdir().unwrap();
@@ -231,6 +243,7 @@ fn shape_mismatch_is_an_error() {
 /// `torch.save` from one of our exports, load to the same weights.
 #[test]
 fn torch_checkpoints_load_like_the_safetensors_export() {
+    let _serial = serial();
     let dir = manifest_dir().join("tests/data/pt");
     if !dir.join("pretrained.pt").is_file() {
         eprintln!("no .pt fixtures: skipping");

@@ -10,6 +10,13 @@ use obvln_vlnbert::{
     BertLayerConfig, BertXAttention, BertXAttentionConfig, gelu, init, test_devices,
 };
 
+/// burn's device RNG is process-global: tests that draw from it (or seed it) run one at a time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The three shared blocks as HAMT's `NavCMT` holds them (paths without their parents).
 #[derive(Module, Debug)]
 struct HamtBlocks {
@@ -34,6 +41,7 @@ fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 /// `BertXAttention` unchanged: the generic rules export exactly its keys and shapes.
 #[test]
 fn hamt_key_layout_of_the_shared_blocks() {
+    let _serial = serial();
     let device = Device::flex();
     let blocks = hamt_blocks(&BertConfig::base(), &device);
     let bytes = export_official_bytes(&blocks, &KeyRules::bert()).unwrap();
@@ -68,6 +76,7 @@ fn hamt_key_layout_of_the_shared_blocks() {
 /// sizes the key/value linears only.
 #[test]
 fn cross_attention_forward_equals_cached_context() {
+    let _serial = serial();
     let c = BertConfig::new()
         .with_hidden_size(8)
         .with_num_attention_heads(2)
@@ -101,6 +110,7 @@ fn cross_attention_forward_equals_cached_context() {
 /// pano encoder).
 #[test]
 fn masks_are_additive_minus_10000() {
+    let _serial = serial();
     let device = Device::flex();
     let m = init::seq_masks(&[2, 0], 3, &device);
     let ext = init::extend_neg_masks(m);
@@ -125,6 +135,7 @@ fn masks_are_additive_minus_10000() {
 /// `hidden_act = "gelu"` is the exact erf form: gelu(1) = Φ(1) = 0.841345 (tanh form: 0.841192).
 #[test]
 fn gelu_is_exact_erf() {
+    let _serial = serial();
     let device = Device::flex();
     let y = values(gelu(Tensor::<1>::from_data(
         TensorData::new(vec![1.0f32, -1.0], [2]),
@@ -138,6 +149,7 @@ fn gelu_is_exact_erf() {
 /// seeded device gives the same block twice.
 #[test]
 fn init_matches_bert_and_is_seeded() {
+    let _serial = serial();
     let c = BertConfig::new()
         .with_hidden_size(64)
         .with_num_attention_heads(4)
