@@ -18,6 +18,9 @@ pub enum BenchWhat {
     /// Time one synthetic DUET training rollout (language, 6 × panorama + navigation, CE, backward, AdamW).
     #[cfg(feature = "model")]
     DuetStep(crate::bench_duet::BenchDuetArgs),
+    /// Time one synthetic HAMT training iteration (teacher-forced + sampled A2C rollouts, backward, two AdamW steps).
+    #[cfg(feature = "model")]
+    HamtStep(crate::bench_hamt::BenchHamtArgs),
 }
 
 #[derive(Args, Debug)]
@@ -41,5 +44,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         }
         #[cfg(feature = "model")]
         BenchWhat::DuetStep(a) => crate::bench_duet::run(a),
+        #[cfg(feature = "model")]
+        BenchWhat::HamtStep(a) => crate::bench_hamt::run(a),
     }
 }

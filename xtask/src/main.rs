@@ -7,6 +7,8 @@ use clap::{Parser, Subcommand};
 mod bench;
 #[cfg(feature = "model")]
 mod bench_duet;
+#[cfg(feature = "model")]
+mod bench_hamt;
 mod candidates;
 #[cfg(feature = "model")]
 mod demo;

@@ -14,6 +14,8 @@ use obvln_vlnbert::parity::{NamedOutputs, compare_outputs, is_our_output, safete
 pub enum ParityModel {
     /// DUET (`GlocalTextPathNavCMT`): language → panorama → navigation.
     Duet,
+    /// HAMT (`NavCMT`): language → history (global + S steps) → visual.
+    Hamt,
 }
 
 impl ParityModel {
@@ -27,6 +29,10 @@ impl ParityModel {
             Self::Duet => {
                 let (_, outs) = obvln_duet::parity::run_fixture(dir, device)?;
                 Ok((outs, &obvln_duet::parity::OUTPUT_NAMES))
+            }
+            Self::Hamt => {
+                let (_, outs) = obvln_hamt::parity::run_fixture(dir, device)?;
+                Ok((outs, &obvln_hamt::parity::OUTPUT_NAMES))
             }
         }
     }

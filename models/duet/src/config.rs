@@ -2,8 +2,7 @@
 //! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vlnbert_init.py>).
 
 use burn::config::Config;
-use obvln_vlnbert::BertConfig;
-use serde::Deserialize;
+use obvln_vlnbert::{BertConfig, ConfigJson};
 
 use crate::DuetError;
 
@@ -75,12 +74,7 @@ impl DuetConfig {
 
     /// Checks sizes that the forward pass relies on.
     pub fn validate(&self) -> Result<(), DuetError> {
-        self.bert.validate().map_err(|e| match e {
-            obvln_vlnbert::VlnBertError::Config { key, problem } => {
-                DuetError::Config { key, problem }
-            }
-            other => other.into(),
-        })?;
+        self.bert.validate().map_err(config_err)?;
         if self.bert.type_vocab_size < 2 {
             return Err(DuetError::Config {
                 key: "type_vocab_size".into(),
@@ -110,73 +104,30 @@ impl DuetConfig {
 
     /// See [`DuetConfig::from_json_file`].
     pub fn from_json_str(text: &str) -> Result<Self, DuetError> {
-        let json_err = |e: serde_json::Error| DuetError::Config {
-            key: "(json)".into(),
-            problem: e.to_string(),
+        let read = |c: &mut Self| -> Result<(), obvln_vlnbert::VlnBertError> {
+            let j = ConfigJson::parse(text)?;
+            c.bert = j.bert(c.bert.clone())?;
+            j.set("image_feat_size", &mut c.image_feat_size)?;
+            j.set("angle_feat_size", &mut c.angle_feat_size)?;
+            j.set("num_l_layers", &mut c.num_l_layers)?;
+            j.set("num_pano_layers", &mut c.num_pano_layers)?;
+            j.set("num_x_layers", &mut c.num_x_layers)?;
+            j.set("graph_sprels", &mut c.graph_sprels)?;
+            j.set("glocal_fuse", &mut c.glocal_fuse)?;
+            j.set("max_action_steps", &mut c.max_action_steps)?;
+            j.set("feat_dropout", &mut c.feat_dropout)
         };
-        let mut value: serde_json::Value = serde_json::from_str(text).map_err(json_err)?;
-        // nested form: lift the `bert` object's keys to the top level (top-level keys win)
-        if let Some(obj) = value.as_object_mut()
-            && let Some(serde_json::Value::Object(bert)) = obj.remove("bert")
-        {
-            for (k, v) in bert {
-                obj.entry(k).or_insert(v);
-            }
-        }
-        let j: OfficialConfigJson = serde_json::from_value(value).map_err(json_err)?;
         let mut c = Self::base();
-        macro_rules! set {
-            ($dst:expr; $($f:ident),*) => { $( if let Some(v) = j.$f { $dst.$f = v; } )* };
-        }
-        set!(
-            c.bert;
-            hidden_size,
-            num_attention_heads,
-            intermediate_size,
-            vocab_size,
-            max_position_embeddings,
-            type_vocab_size,
-            layer_norm_eps,
-            hidden_dropout_prob,
-            attention_probs_dropout_prob,
-            initializer_range
-        );
-        set!(
-            c;
-            image_feat_size,
-            angle_feat_size,
-            num_l_layers,
-            num_pano_layers,
-            num_x_layers,
-            graph_sprels,
-            glocal_fuse,
-            max_action_steps,
-            feat_dropout
-        );
+        read(&mut c).map_err(config_err)?;
         c.validate()?;
         Ok(c)
     }
 }
 
-#[derive(Deserialize)]
-struct OfficialConfigJson {
-    hidden_size: Option<usize>,
-    num_attention_heads: Option<usize>,
-    intermediate_size: Option<usize>,
-    vocab_size: Option<usize>,
-    max_position_embeddings: Option<usize>,
-    type_vocab_size: Option<usize>,
-    layer_norm_eps: Option<f64>,
-    image_feat_size: Option<usize>,
-    angle_feat_size: Option<usize>,
-    num_l_layers: Option<usize>,
-    num_pano_layers: Option<usize>,
-    num_x_layers: Option<usize>,
-    graph_sprels: Option<bool>,
-    glocal_fuse: Option<bool>,
-    max_action_steps: Option<usize>,
-    hidden_dropout_prob: Option<f64>,
-    attention_probs_dropout_prob: Option<f64>,
-    feat_dropout: Option<f64>,
-    initializer_range: Option<f64>,
+/// Config errors of the shared reader keep their key as [`DuetError::Config`].
+fn config_err(e: obvln_vlnbert::VlnBertError) -> DuetError {
+    match e {
+        obvln_vlnbert::VlnBertError::Config { key, problem } => DuetError::Config { key, problem },
+        other => other.into(),
+    }
 }

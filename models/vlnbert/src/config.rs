@@ -69,3 +69,85 @@ impl BertConfig {
         Ok(())
     }
 }
+
+/// A model's `config.json` in the official flat form (key names as the official config), or the
+/// serialised form of a config that nests [`BertConfig`] under `bert` (its keys are lifted to the
+/// top level; top-level keys win). Missing keys keep the caller's defaults; unknown keys are
+/// ignored.
+#[derive(Debug, Clone)]
+pub struct ConfigJson {
+    map: serde_json::Map<String, serde_json::Value>,
+}
+
+impl ConfigJson {
+    pub fn parse(text: &str) -> Result<Self, VlnBertError> {
+        let value: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| VlnBertError::Config {
+                key: "(json)".into(),
+                problem: e.to_string(),
+            })?;
+        let serde_json::Value::Object(mut map) = value else {
+            return Err(VlnBertError::Config {
+                key: "(json)".into(),
+                problem: "not a JSON object".into(),
+            });
+        };
+        if let Some(serde_json::Value::Object(bert)) = map.remove("bert") {
+            for (k, v) in bert {
+                map.entry(k).or_insert(v);
+            }
+        }
+        Ok(Self { map })
+    }
+
+    fn typed<T: serde::de::DeserializeOwned>(&self, key: &str) -> Result<Option<T>, VlnBertError> {
+        match self.map.get(key) {
+            None | Some(serde_json::Value::Null) => Ok(None),
+            Some(v) => {
+                serde_json::from_value(v.clone())
+                    .map(Some)
+                    .map_err(|e| VlnBertError::Config {
+                        key: key.into(),
+                        problem: format!("{v}: {e}"),
+                    })
+            }
+        }
+    }
+
+    /// The raw value of `key`.
+    pub fn raw(&self, key: &str) -> Option<&serde_json::Value> {
+        self.map.get(key)
+    }
+
+    /// Sets `*dst` from `key` if present.
+    pub fn set<T: serde::de::DeserializeOwned>(
+        &self,
+        key: &str,
+        dst: &mut T,
+    ) -> Result<(), VlnBertError> {
+        if let Some(v) = self.typed(key)? {
+            *dst = v;
+        }
+        Ok(())
+    }
+
+    /// `base` with the BERT keys of the file applied, validated.
+    pub fn bert(&self, base: BertConfig) -> Result<BertConfig, VlnBertError> {
+        let mut c = base;
+        self.set("hidden_size", &mut c.hidden_size)?;
+        self.set("num_attention_heads", &mut c.num_attention_heads)?;
+        self.set("intermediate_size", &mut c.intermediate_size)?;
+        self.set("vocab_size", &mut c.vocab_size)?;
+        self.set("max_position_embeddings", &mut c.max_position_embeddings)?;
+        self.set("type_vocab_size", &mut c.type_vocab_size)?;
+        self.set("layer_norm_eps", &mut c.layer_norm_eps)?;
+        self.set("hidden_dropout_prob", &mut c.hidden_dropout_prob)?;
+        self.set(
+            "attention_probs_dropout_prob",
+            &mut c.attention_probs_dropout_prob,
+        )?;
+        self.set("initializer_range", &mut c.initializer_range)?;
+        c.validate()?;
+        Ok(c)
+    }
+}

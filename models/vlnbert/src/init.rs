@@ -15,6 +15,17 @@ pub fn linear(d_in: usize, d_out: usize, std: f64, device: &Device) -> Linear {
     }
 }
 
+/// `nn.Linear(d_in, d_out)` with PyTorch's default init (kaiming-uniform with a = √5, i.e. weight
+/// and bias ~ U(−1/√d_in, 1/√d_in)), for modules outside `BertPreTrainedModel._init_weights`.
+pub fn torch_linear(d_in: usize, d_out: usize, device: &Device) -> Linear {
+    let bound = 1.0 / (d_in as f64).sqrt();
+    let u = Distribution::Uniform(-bound, bound);
+    Linear {
+        weight: Param::from_tensor(Tensor::<2>::random([d_in, d_out], u, device)),
+        bias: Some(Param::from_tensor(Tensor::random([d_out], u, device))),
+    }
+}
+
 /// `nn.LayerNorm(d, eps)`: weight 1, bias 0.
 pub fn layer_norm(d: usize, eps: f64, device: &Device) -> LayerNorm {
     LayerNormConfig::new(d).with_epsilon(eps).init(device)

@@ -24,7 +24,7 @@ pub use bert_layer::{
     BertIntermediateConfig, BertLayer, BertLayerConfig, BertOutput, BertSelfAttention,
     BertSelfAttentionConfig, BertSelfOutput, BertSelfOutputConfig, KeyValue, LanguageEncoder, gelu,
 };
-pub use config::BertConfig;
+pub use config::{BertConfig, ConfigJson};
 pub use device::{DeviceError, DeviceSpec, test_devices};
 pub use embeddings::{BertEmbeddings, BertEmbeddingsConfig};
 pub use weights::{KeyRules, LoadReport, WeightsError};

@@ -52,6 +52,8 @@ pub struct KeyRules {
     load: Vec<(String, String)>,
     /// Burn module path → official.
     export: Vec<(String, String)>,
+    /// Prepended to every exported key (a wrapper's attribute name, e.g. HAMT's `vln_bert.`).
+    export_prefix: String,
 }
 
 impl Default for KeyRules {
@@ -73,7 +75,15 @@ impl KeyRules {
                 s(r"(^|\.)self_\.", "${1}self."),
                 s(r"\.net\.l(\d+)\.", ".net.${1}."),
             ],
+            export_prefix: String::new(),
         }
+    }
+
+    /// Exported keys get `prefix` in front (load rules should strip it, [`Self::with_prefix`]).
+    /// Report keys ([`Self::official_key`]) stay without it.
+    pub fn with_export_prefix(mut self, prefix: &str) -> Self {
+        self.export_prefix = prefix.to_string();
+        self
     }
 
     /// Adds `name.N` ↔ `name.lN` for the model's `nn.Sequential` modules named `names`.
@@ -116,8 +126,17 @@ impl KeyRules {
         Self::remapper(&self.load)
     }
 
-    /// Remapper of burn paths to official keys.
+    /// Remapper of burn paths to official keys, with the export prefix.
     pub fn export_remapper(&self) -> Result<KeyRemapper, VlnBertError> {
+        let mut rules = self.export.clone();
+        if !self.export_prefix.is_empty() {
+            rules.push(("^".into(), regex_escape_replacement(&self.export_prefix)));
+        }
+        Self::remapper(&rules)
+    }
+
+    /// Remapper of burn paths to official keys without the export prefix.
+    fn unprefixed_export_remapper(&self) -> Result<KeyRemapper, VlnBertError> {
         Self::remapper(&self.export)
     }
 
@@ -125,7 +144,7 @@ impl KeyRules {
     /// (after prefix stripping): the load rules undone, nothing else.
     pub fn file_key(&self, remapped: &str) -> String {
         let mut k = remapped.to_string();
-        if let Ok(r) = self.export_remapper() {
+        if let Ok(r) = self.unprefixed_export_remapper() {
             for (re, to) in r.to_regex_pairs() {
                 k = re.replace_all(&k, to.as_str()).into_owned();
             }
@@ -144,6 +163,11 @@ impl KeyRules {
         }
         k
     }
+}
+
+/// `s` as a literal regex replacement (`$` doubled).
+fn regex_escape_replacement(s: &str) -> String {
+    s.replace('$', "$$")
 }
 
 fn weights_err(file: &Path) -> impl Fn(WeightsError) -> VlnBertError + '_ {

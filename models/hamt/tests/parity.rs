@@ -1,0 +1,93 @@
+//! Parity with the official PyTorch model on the fixtures in tests/fixtures/<case>/ (made by the
+//! reference implementation), on every available backend.
+
+mod common;
+
+use std::path::PathBuf;
+
+use common::manifest_dir;
+use obvln_hamt::parity::{OUTPUT_NAMES, run_fixture};
+use obvln_vlnbert::parity::compare_outputs;
+use obvln_vlnbert::test_devices;
+
+const TOL: f64 = 1e-4;
+
+fn fixture_dirs() -> Vec<PathBuf> {
+    let root = manifest_dir().join("tests/fixtures");
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&root)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    p.join("config.json").is_file() && p.join("outputs.safetensors").is_file()
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    dirs.sort();
+    dirs
+}
+
+#[test]
+fn all_fixtures_match_the_official_model() {
+    let dirs = fixture_dirs();
+    assert!(
+        dirs.len() >= 4,
+        "expected the committed HAMT fixtures under tests/fixtures, found {dirs:?}"
+    );
+    let mut failures = Vec::new();
+    for dir in &dirs {
+        for (backend, device) in test_devices() {
+            let (_, outs) =
+                run_fixture(dir, &device).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+            let errs =
+                compare_outputs(&outs, &dir.join("outputs.safetensors"), &OUTPUT_NAMES).unwrap();
+            assert_eq!(errs.len(), OUTPUT_NAMES.len());
+            for e in errs {
+                eprintln!(
+                    "{} [{backend}] {:<16} rel_err {:.3e} inf_mismatch {} shape_ok {}",
+                    dir.file_name().unwrap().to_string_lossy(),
+                    e.name,
+                    e.rel_err,
+                    e.inf_mismatch,
+                    e.shape_ok
+                );
+                if !e.passes(TOL) {
+                    failures.push(format!("{} [{backend}] {e:?}", dir.display()));
+                }
+            }
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "parity failures:\n{}",
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn critic_matches_the_official_critic() {
+    use burn::tensor::{Tensor, TensorData};
+    use obvln_hamt::HamtConfig;
+    use obvln_vlnbert::parity::{HostTensor, compare, read_safetensors};
+    let dir = manifest_dir().join("tests/fixtures/h32_l2x2_hp2");
+    let critic_file = dir.join("critic.safetensors");
+    assert!(critic_file.is_file(), "{} missing", critic_file.display());
+    let c = HamtConfig::from_json_file(&dir.join("config.json")).unwrap();
+    let outputs = read_safetensors(&dir.join("outputs.safetensors")).unwrap();
+    let want = read_safetensors(&dir.join("critic_outputs.safetensors")).unwrap();
+    let HostTensor::Float { shape, data } = &outputs["states"] else {
+        panic!("states")
+    };
+    for (backend, device) in test_devices() {
+        let mut critic = c.init_critic(&device);
+        let report = critic.load_official(&critic_file).unwrap();
+        report.require_complete(&critic_file).unwrap();
+        let states: Tensor<2> =
+            Tensor::from_data(TensorData::new(data.clone(), shape.clone()), &device);
+        let v = critic.forward(states);
+        let ours = (v.dims().to_vec(), v.into_data().iter::<f32>().collect());
+        let e = compare("values", &ours, &want["values"]);
+        eprintln!("critic [{backend}] rel_err {:.3e}", e.rel_err);
+        assert!(e.passes(TOL), "[{backend}] {e:?}");
+    }
+}
