@@ -13,7 +13,7 @@
 use std::time::Instant;
 
 use anyhow::Result;
-use burn::optim::{AdamWConfig, GradientsParams, Optimizer};
+use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Bool, Device, Distribution, Int, Tensor, TensorData};
 use clap::{Args, ValueEnum};

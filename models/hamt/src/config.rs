@@ -159,9 +159,8 @@ impl HamtConfig {
         };
         let j = read(&mut c).map_err(config_err)?;
         for (key, supported) in FIXED {
-            if let Some(v) = j.raw(key)
-                && !v.is_null()
-                && v.to_string() != supported
+            if let Some(v) = j.raw(key).filter(|v| !v.is_null()).map(ToString::to_string)
+                && v != supported
             {
                 return Err(HamtError::Config {
                     key: key.into(),

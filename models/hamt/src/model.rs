@@ -40,6 +40,7 @@ pub struct HistoryStep {
 
 /// Mode `history` input: the global token, or the token of one step.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // built and consumed once per call, never stored
 pub enum HistoryInput {
     /// The global history token, expanded to `batch` rows (one dropout mask shared by all rows,
     /// as the reference computes it once and expands).

@@ -111,6 +111,9 @@ impl HamtConfig {
     }
 }
 
+/// Name, dtype, shape and bytes of one tensor.
+type OwnedTensor = (String, safetensors::Dtype, Vec<usize>, Vec<u8>);
+
 /// Safetensors bytes of the official fine-tuned layout: NavCMT under `vln_bert.` and, if given,
 /// the critic's `state2value.*`.
 pub fn export_official_bytes(
@@ -122,7 +125,7 @@ pub fn export_official_bytes(
         return Ok(nav);
     };
     let crit = critic.export_official_bytes()?;
-    let parse = |bytes: &[u8]| -> Result<Vec<(String, safetensors::Dtype, Vec<usize>, Vec<u8>)>, HamtError> {
+    let parse = |bytes: &[u8]| -> Result<Vec<OwnedTensor>, HamtError> {
         let st = SafeTensors::deserialize(bytes).map_err(|e| export_err(e.to_string()))?;
         Ok(st
             .tensors()
