@@ -5,14 +5,22 @@
 //! * [`policy`]: the [`Policy`] trait a model implements for the loop.
 //! * [`duet`]: the DUET policy: graph map (`FloydGraph` / `GraphMap` replicated exactly), panorama
 //!   tokens, teacher (`_teacher_action_r4r`), ObVLN virtual nodes.
+//! * [`hamt`]: the HAMT policy: observation tokens, one history token per move, teacher by step.
+//! * [`a2c`]: HAMT's shaped rewards, the per-step RL trace and the actor-critic loss.
 
+pub mod a2c;
 pub mod duet;
+pub mod hamt;
 pub mod policy;
 pub mod rollout;
 
+pub use a2c::{
+    A2cSettings, Normalize, RlTrace, StepAction, a2c_loss, discounted_returns, step_reward,
+};
 pub use duet::graph_map::{FloydGraph, GraphMap};
 pub use duet::{AgentConfig, DuetPolicy, ExpertGoal, GraphMode};
-pub use policy::{Move, Policy, TeacherStep};
+pub use hamt::{HamtAgentConfig, HamtPolicy};
+pub use policy::{Move, Policy, Scores, TeacherStep};
 pub use rollout::{Feedback, IGNORE, RolloutOutput, RolloutSettings, ce_sum, rollout};
 
 /// Errors of the agent.
@@ -26,4 +34,6 @@ pub enum AgentError {
     Env(#[from] obvln_env::EnvError),
     #[error(transparent)]
     Model(#[from] obvln_duet::DuetError),
+    #[error(transparent)]
+    Hamt(#[from] obvln_hamt::HamtError),
 }

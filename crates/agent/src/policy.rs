@@ -25,11 +25,33 @@ pub enum Move {
     Walk(Vec<String>),
 }
 
+/// What a policy scores at one step.
+#[derive(Debug, Clone)]
+pub struct Scores {
+    /// `[B, A]` logits of this step's actions (−inf = not allowed).
+    pub logits: Tensor<2>,
+    /// `[B, D]` the state a critic values (A2C); `None` for policies without one.
+    pub states: Option<Tensor<2>>,
+}
+
+impl Scores {
+    /// Logits only.
+    pub fn logits(logits: Tensor<2>) -> Self {
+        Self {
+            logits,
+            states: None,
+        }
+    }
+}
+
 /// A navigation model as the rollout sees it: per-episode state, the instruction encoded once,
 /// the scores of the current step's actions, and what an action does.
 pub trait Policy {
     /// Per-episode state carried from step to step (DUET: its graph map).
     type State;
+    /// Whether the action of the last allowed step is still executed (HAMT moves at step
+    /// `max_action_len − 1`; DUET stops there).
+    const MOVES_AT_LAST_STEP: bool = false;
     /// The batch's encoded instructions (computed once per rollout).
     type Instructions;
 
@@ -39,8 +61,8 @@ pub trait Policy {
     /// Encodes the batch's instructions.
     fn encode_instructions(&self, episodes: &[Episode]) -> Result<Self::Instructions, AgentError>;
 
-    /// `[B, A]` logits of this step's actions (−inf = not allowed). Items that have `ended` are
-    /// scored too (their rows are ignored), but their state must not change.
+    /// This step's [`Scores`]. Items that have `ended` are scored too (their rows are ignored),
+    /// but their state must not change. With `with_states` the critic states are returned too.
     fn score(
         &self,
         instructions: &Self::Instructions,
@@ -48,7 +70,8 @@ pub trait Policy {
         obs: &[Observation],
         ended: &[bool],
         t: usize,
-    ) -> Result<Tensor<2>, AgentError>;
+        with_states: bool,
+    ) -> Result<Scores, AgentError>;
 
     /// Sees the softmax row of an item that has not ended (DUET records its stop score).
     fn observe_probs(&self, _state: &mut Self::State, _ob: &Observation, _probs: &[f32]) {}

@@ -10,6 +10,7 @@ use obvln_env::{Episode, NavEnv};
 use rand::Rng;
 
 use crate::AgentError;
+use crate::a2c::{RlTrace, step_reward};
 use crate::policy::{Move, Policy, TeacherStep};
 
 /// The ignore index of the cross-entropy (`--ignoreid`).
@@ -34,6 +35,9 @@ pub struct RolloutSettings {
     pub train_ml: bool,
     /// Decisions per episode at most (`max_action_len`).
     pub max_action_len: usize,
+    /// Record what A2C needs ([`RlTrace`]): log-probabilities, entropies, critic states,
+    /// rewards and masks per step, and the states of the final observations.
+    pub train_rl: bool,
 }
 
 /// Result of one rollout.
@@ -47,6 +51,8 @@ pub struct RolloutOutput {
     pub entropy: f64,
     /// Decisions taken (batch steps).
     pub steps: usize,
+    /// With `train_rl`.
+    pub rl: Option<RlTrace>,
 }
 
 fn host_f32<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, AgentError> {
@@ -123,6 +129,7 @@ pub fn rollout<P: Policy, R: Rng>(
         feedback,
         train_ml,
         max_action_len,
+        train_rl,
     } = settings;
     let mut obs = env.reset(episodes)?;
     let b = obs.len();
@@ -143,11 +150,13 @@ pub fn rollout<P: Policy, R: Rng>(
     let mut ml_loss: Option<Tensor<1>> = None;
     let mut entropy = 0.0;
     let mut steps = 0;
+    let mut rl = train_rl.then(|| RlTrace::start(&obs, &eps, env));
     for t in 0..max_action_len {
         steps += 1;
 
         // 1. the policy's scores
-        let logits = policy.score(&instructions, &mut states, &obs, &ended, t)?;
+        let scores = policy.score(&instructions, &mut states, &obs, &ended, t, train_rl)?;
+        let logits = scores.logits;
         let [_, n_actions] = logits.dims();
         let probs = host_f32(softmax(logits.clone(), 1))?;
         for i in 0..b {
@@ -206,9 +215,17 @@ pub fn rollout<P: Policy, R: Rng>(
                 }
             };
         }
+        if let Some(rl) = &mut rl {
+            rl.record_step(
+                logits.clone(),
+                &a_t,
+                feedback == Feedback::Sample,
+                scores.states,
+            )?;
+        }
         let mut walks: Vec<Option<Vec<String>>> = vec![None; b];
         for i in 0..b {
-            if ended[i] || t == max_action_len - 1 {
+            if ended[i] || (t == max_action_len - 1 && !P::MOVES_AT_LAST_STEP) {
                 continue;
             }
             if let Move::Walk(p) = policy.decide(&states[i], &obs[i], &eps[i], feedback, a_t[i]) {
@@ -240,12 +257,21 @@ pub fn rollout<P: Policy, R: Rng>(
                 policy.update(&mut states[i], &obs[i]);
             }
         }
+        if let Some(rl) = &mut rl {
+            let stopped: Vec<bool> = walks.iter().map(Option::is_none).collect();
+            rl.record_rewards(&obs, &eps, &paths, &ended, &stopped, env, step_reward);
+        }
         for i in 0..b {
             ended[i] |= walks[i].is_none();
         }
         if ended.iter().all(|&e| e) {
             break;
         }
+    }
+    if let Some(rl) = &mut rl {
+        // one more pass at the final observations: the bootstrap states
+        let last = policy.score(&instructions, &mut states, &obs, &ended, steps, true)?;
+        rl.finish(last.states, &ended)?;
     }
 
     Ok(RolloutOutput {
@@ -254,5 +280,6 @@ pub fn rollout<P: Policy, R: Rng>(
         instr_ids: eps.iter().map(|e| e.instr_id.clone()).collect(),
         entropy,
         steps,
+        rl,
     })
 }

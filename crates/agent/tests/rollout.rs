@@ -106,6 +106,7 @@ fn rollout_teacher_follows_path_and_all_trajectories_are_walks() {
                 feedback: fb,
                 train_ml: fb != Feedback::Argmax,
                 max_action_len: agent.max_action_len,
+                train_rl: false,
             };
             let out = rollout(&policy, &mut env, eps.clone(), settings, &mut rng).unwrap();
             assert_eq!(out.ml_loss.is_some(), fb != Feedback::Argmax);

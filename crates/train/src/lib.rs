@@ -104,6 +104,7 @@ pub fn rollout(
         feedback,
         train_ml,
         max_action_len: agent.max_action_len,
+        train_rl: false,
     };
     obvln_agent::rollout(&policy, env, episodes, settings, rng)
 }

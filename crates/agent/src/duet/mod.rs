@@ -18,7 +18,7 @@ use obvln_env::{Episode, Observation};
 use serde::{Deserialize, Serialize};
 
 use crate::AgentError;
-use crate::policy::{Move, Policy, TeacherStep};
+use crate::policy::{Move, Policy, Scores, TeacherStep};
 use crate::rollout::Feedback;
 use graph_map::{Embed, GraphMap, MapCandidate, SeenNode, UNREACHABLE};
 use panorama::PanoramaBatch;
@@ -468,7 +468,8 @@ impl Policy for DuetPolicy<'_> {
         obs: &[Observation],
         ended: &[bool],
         t: usize,
-    ) -> Result<Tensor<2>, AgentError> {
+        _with_states: bool,
+    ) -> Result<Scores, AgentError> {
         let b = states.len();
         let device = &self.device;
         for i in 0..b {
@@ -531,7 +532,7 @@ impl Policy for DuetPolicy<'_> {
                 f32::NEG_INFINITY,
             );
         }
-        Ok(logits)
+        Ok(Scores::logits(logits))
     }
 
     fn observe_probs(&self, state: &mut DuetState, ob: &Observation, probs: &[f32]) {
