@@ -1,5 +1,5 @@
-//! `cargo xtask demo`: the synthetic world, training Basic and +ObVLN (tiny DUET) side by side
-//! (one `xtask demo-run` child process each), evaluation, the Table 2 layout.
+//! `cargo xtask demo`: the synthetic world, training Basic and +ObVLN for a tiny DUET and a tiny
+//! HAMT side by side (one `xtask demo-run` child process each), evaluation, the Table 2 layout.
 
 use std::path::{Path, PathBuf};
 
@@ -9,7 +9,8 @@ use train::{Config, DeviceSpec, Results};
 
 use crate::eval::EvalArgs;
 
-/// `cargo xtask demo`: synthetic world → train Basic and +ObVLN (tiny DUET) → evaluate → table.
+/// `cargo xtask demo`: synthetic world → train Basic and +ObVLN (tiny DUET, tiny HAMT) → evaluate
+/// → table.
 #[derive(Args)]
 pub struct DemoArgs {
     /// Synthetic data root (generated if absent).
@@ -19,7 +20,7 @@ pub struct DemoArgs {
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "configs/demo.toml,configs/demo_obvln.toml"
+        default_value = "configs/demo.toml,configs/demo_obvln.toml,configs/demo_hamt.toml,configs/demo_hamt_obvln.toml"
     )]
     pub configs: Vec<PathBuf>,
     /// Override the device of every config (cpu, tch-cpu, tch-cuda:N).

@@ -29,7 +29,8 @@ pub fn run(args: ExportArgs) -> Result<()> {
     };
     // the model as training built it: the run's config and the sizes it resolved from the data
     let cfg = train::Config::load(&dir.join(CONFIG_FILE))?;
-    let mcfg = obvln_duet::DuetConfig::from_json_file(&dir.join(MODEL_CONFIG_FILE))?;
+    let hamt = matches!(cfg.model.kind, train::ModelKind::Hamt(_));
+    let mcfg = train::NavigatorConfig::from_json_file(&dir.join(MODEL_CONFIG_FILE), hamt)?;
     let device = burn::tensor::Device::flex();
     let weights = train::Weights::File {
         path: &dir.join(MODEL_FILE),

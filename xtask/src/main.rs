@@ -53,7 +53,7 @@ enum Command {
     /// Write a trained model in the official key layout (safetensors).
     #[cfg(feature = "model")]
     Export(export::ExportArgs),
-    /// The demo: synthetic world, train Basic and +ObVLN (tiny DUET), evaluate, print the table.
+    /// The demo: synthetic world, train Basic and +ObVLN (tiny DUET and tiny HAMT), evaluate, print the table.
     #[cfg(feature = "model")]
     Demo(demo::DemoArgs),
     /// One setting of the demo (started by `demo`): train, then evaluate into `<run>/eval.json`.

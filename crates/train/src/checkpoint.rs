@@ -8,9 +8,9 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
+use crate::navigator::{Navigator, NavigatorConfig};
 use burn::optim::ModuleOptimizer;
 use burn::tensor::Bytes;
-use obvln_duet::GlocalTextPathNavCMT;
 use serde::{Deserialize, Serialize};
 
 use crate::data::Cursor;
@@ -112,15 +112,15 @@ pub const STATE_FILE: &str = "state.json";
 pub const CONFIG_FILE: &str = "config.toml";
 /// The resumable checkpoint of a run.
 pub const LATEST: &str = "latest";
-/// The model sizes (`DuetConfig`, official field names), for tools that rebuild the model.
+/// The model sizes (`DuetConfig` / `HamtConfig`, official field names), for tools that rebuild the model.
 pub const MODEL_CONFIG_FILE: &str = "model_config.json";
 
 /// Writes a checkpoint directory atomically: everything goes to `<dir>.tmp.<pid>` first; the old
 /// directory is replaced only when all files are complete.
 pub fn save(
     dir: &Path,
-    model: &GlocalTextPathNavCMT,
-    model_config: &obvln_duet::DuetConfig,
+    model: &Navigator,
+    model_config: &NavigatorConfig,
     optim: Option<&ModuleOptimizer>,
     state: &TrainState,
     config_toml: &str,
@@ -153,7 +153,11 @@ pub fn save(
         }
         obvln_io::atomic_write_json(&tmp.join(STATE_FILE), state, Some(2))?;
         obvln_io::atomic_write_bytes(&tmp.join(CONFIG_FILE), config_toml.as_bytes())?;
-        obvln_io::atomic_write_json(&tmp.join(MODEL_CONFIG_FILE), model_config, Some(2))?;
+        obvln_io::atomic_write_json(
+            &tmp.join(MODEL_CONFIG_FILE),
+            &model_config.to_json(),
+            Some(2),
+        )?;
         Ok(())
     })();
     if let Err(e) = result {
@@ -175,34 +179,14 @@ pub fn load_state(dir: &Path) -> Result<TrainState> {
 }
 
 /// Loads the model weights of a checkpoint into `model` (ids are kept).
-pub fn load_model(dir: &Path, model: &mut GlocalTextPathNavCMT) -> Result<()> {
+pub fn load_model(dir: &Path, model: &mut Navigator) -> Result<()> {
     load_weights(&dir.join(MODEL_FILE), model, true)
 }
 
 /// Loads weights in the official key layout into `model` (ids are kept). Tensors the file lacks
 /// keep their values: an error with `strict`, else a warning.
-pub fn load_weights(file: &Path, model: &mut GlocalTextPathNavCMT, strict: bool) -> Result<()> {
-    let report = model
-        .load_official(file)
-        .map_err(|e| TrainError::checkpoint(file, e))?;
-    if !report.missing.is_empty() {
-        if strict {
-            return Err(TrainError::checkpoint(
-                file,
-                format!(
-                    "{} model tensors missing, e.g. {}",
-                    report.missing.len(),
-                    report.missing[0]
-                ),
-            ));
-        }
-        tracing::warn!(
-            missing = report.missing.len(),
-            "weights missing in {}",
-            file.display()
-        );
-    }
-    Ok(())
+pub fn load_weights(file: &Path, model: &mut Navigator, strict: bool) -> Result<()> {
+    model.load_official(file, strict)
 }
 
 /// Restores the optimizer state of a checkpoint.

@@ -169,6 +169,31 @@ pub struct ModelConfig {
 pub enum ModelKind {
     /// DUET (https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py).
     Duet(DuetSizes),
+    /// HAMT (https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/models/vilmodel_cmt.py)
+    /// with its critic.
+    Hamt(HamtSizes),
+}
+
+/// `[model.hamt]`: HAMT sizes that replace the preset's; unset keys keep the preset's value.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HamtSizes {
+    pub hidden_size: Option<usize>,
+    pub num_attention_heads: Option<usize>,
+    pub intermediate_size: Option<usize>,
+    pub num_l_layers: Option<usize>,
+    pub num_x_layers: Option<usize>,
+    pub num_h_pano_layers: Option<usize>,
+    pub hist_enc_pano: Option<bool>,
+    pub feat_dropout: Option<f64>,
+    /// Replaces both hidden and attention dropout.
+    pub dropout: Option<f64>,
+    /// The critic's dropout (`--dropout`, 0.5).
+    pub critic_dropout: Option<f64>,
+    /// Train the language layers and embeddings (`fix_lang_embedding = false`).
+    pub train_language: Option<bool>,
+    /// Train the history embeddings (`fix_hist_embedding = false`).
+    pub train_history: Option<bool>,
 }
 
 /// The official sizes (`DuetConfig::tiny` / `DuetConfig::base`).
@@ -201,6 +226,7 @@ pub struct DuetSizes {
 enum Kind {
     #[default]
     Duet,
+    Hamt,
 }
 
 /// `[model]` as written in TOML (deserialised field by field, so errors keep their key and line).
@@ -217,12 +243,15 @@ struct ModelTable {
     require_checkpoint: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     duet: Option<DuetSizes>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    hamt: Option<HamtSizes>,
 }
 
 impl From<ModelTable> for ModelConfig {
     fn from(t: ModelTable) -> Self {
         let kind = match t.kind {
             Kind::Duet => ModelKind::Duet(t.duet.unwrap_or_default()),
+            Kind::Hamt => ModelKind::Hamt(t.hamt.unwrap_or_default()),
         };
         Self {
             preset: t.preset,
@@ -235,8 +264,9 @@ impl From<ModelTable> for ModelConfig {
 
 impl From<ModelConfig> for ModelTable {
     fn from(m: ModelConfig) -> Self {
-        let (kind, duet) = match m.kind {
-            ModelKind::Duet(s) => (Kind::Duet, (s != DuetSizes::default()).then_some(s)),
+        let (kind, duet, hamt) = match m.kind {
+            ModelKind::Duet(s) => (Kind::Duet, (s != DuetSizes::default()).then_some(s), None),
+            ModelKind::Hamt(s) => (Kind::Hamt, None, (s != HamtSizes::default()).then_some(s)),
         };
         Self {
             kind,
@@ -244,6 +274,7 @@ impl From<ModelConfig> for ModelTable {
             checkpoint: m.checkpoint,
             require_checkpoint: m.require_checkpoint,
             duet,
+            hamt,
         }
     }
 }
@@ -310,6 +341,25 @@ pub struct TrainSection {
     /// Write a metrics line every this many iterations.
     #[serde(default = "default_log_every")]
     pub log_every: u64,
+    /// A2C discount (`--gamma`).
+    #[serde(default = "default_gamma")]
+    pub gamma: f64,
+    /// A2C entropy weight (`--entropy_loss_weight`).
+    #[serde(default = "default_entropy_weight")]
+    pub entropy_weight: f64,
+    /// A2C loss normalisation (`--normalize`).
+    #[serde(default = "default_normalize")]
+    pub rl_normalize: obvln_agent::Normalize,
+}
+
+fn default_gamma() -> f64 {
+    0.9
+}
+fn default_entropy_weight() -> f64 {
+    0.01
+}
+fn default_normalize() -> obvln_agent::Normalize {
+    obvln_agent::Normalize::Total
 }
 
 /// The training objective (https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/agent.py
@@ -322,6 +372,10 @@ pub enum Algorithm {
     Dagger,
     /// The teacher-forced rollout only, weight 1.
     Imitation,
+    /// HAMT's: the teacher-forced rollout (weight `ml_weight`) plus a sampled rollout with the
+    /// actor-critic loss (`Seq2SeqCMTAgent.train` with feedback `sample`,
+    /// https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/r2r/agent_cmt.py).
+    A2c,
 }
 
 fn default_iters() -> u64 {
@@ -350,6 +404,9 @@ impl Default for TrainSection {
             algorithm: Algorithm::Dagger,
             eval_first: false,
             log_every: default_log_every(),
+            gamma: default_gamma(),
+            entropy_weight: default_entropy_weight(),
+            rl_normalize: default_normalize(),
         }
     }
 }
@@ -456,11 +513,45 @@ impl Config {
             );
         }
         let dropouts = match &self.model.kind {
-            ModelKind::Duet(s) => [
+            ModelKind::Duet(s) => vec![
                 ("model.duet.feat_dropout", s.feat_dropout),
                 ("model.duet.dropout", s.dropout),
             ],
+            ModelKind::Hamt(s) => vec![
+                ("model.hamt.feat_dropout", s.feat_dropout),
+                ("model.hamt.dropout", s.dropout),
+                ("model.hamt.critic_dropout", s.critic_dropout),
+            ],
         };
+        let hamt = matches!(self.model.kind, ModelKind::Hamt(_));
+        if hamt && self.agent.graph != GraphMode::Vanilla {
+            return bad(
+                "agent.graph",
+                format!(
+                    "{:?}: HAMT keeps no map, so virtual nodes do not apply (use \"vanilla\")",
+                    self.agent.graph
+                ),
+            );
+        }
+        match (self.train.algorithm, hamt) {
+            (Algorithm::A2c, false) => {
+                return bad(
+                    "train.algorithm",
+                    "\"a2c\" needs a critic: only model.kind = \"hamt\" has one".into(),
+                );
+            }
+            (Algorithm::Dagger, true) => {
+                return bad(
+                    "train.algorithm",
+                    "HAMT trains with \"a2c\" (teacher forcing + A2C, as the reference) or \"imitation\""
+                        .into(),
+                );
+            }
+            _ => {}
+        }
+        if !(0.0..=1.0).contains(&self.train.gamma) {
+            return bad("train.gamma", format!("{} not in [0, 1]", self.train.gamma));
+        }
         for (k, v) in dropouts {
             if let Some(p) = v
                 && !(0.0..1.0).contains(&p)
@@ -777,7 +868,9 @@ mod tests {
              [train]\nalgorithm = \"imitation\"\n",
         )
         .unwrap();
-        let ModelKind::Duet(s) = &c.model.kind;
+        let ModelKind::Duet(s) = &c.model.kind else {
+            panic!("{:?}", c.model.kind)
+        };
         assert_eq!(
             (s.hidden_size, s.dropout, s.num_x_layers),
             (Some(32), Some(0.0), None)

@@ -57,6 +57,8 @@ pub enum TrainError {
     /// The model (sizes, forward pass, weights).
     #[error(transparent)]
     Model(#[from] obvln_duet::DuetError),
+    #[error(transparent)]
+    Hamt(#[from] obvln_hamt::HamtError),
     /// A rollout.
     #[error(transparent)]
     Agent(#[from] obvln_agent::AgentError),

@@ -6,9 +6,9 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::str::FromStr;
 
+use crate::navigator::Navigator;
 use burn::tensor::Device;
 use obvln_agent::Feedback;
-use obvln_duet::GlocalTextPathNavCMT;
 use obvln_env::NavEnv;
 use obvln_metrics::{Aggregate, EpisodeMetrics, episode_metrics_segments};
 use rand::SeedableRng;
@@ -178,7 +178,7 @@ impl From<Aggregate> for SetMetrics {
 
 /// Per-episode metrics of a list of episodes (greedy, no dropout), in batches of `batch`.
 pub fn run_episodes(
-    model: &GlocalTextPathNavCMT,
+    model: &Navigator,
     data: &Data,
     cfg: &Config,
     device: &Device,
@@ -200,12 +200,12 @@ pub fn run_episodes(
         indicatif::ProgressBar::hidden()
     };
     for chunk in episodes.chunks(cfg.train.batch_size.max(1)) {
-        let r = crate::rollout(
-            model,
+        let r = model.rollout(
             &agent,
             &mut env,
             chunk.to_vec(),
             Feedback::Argmax,
+            false,
             false,
             &mut rng,
             device,
@@ -306,7 +306,7 @@ pub fn evaluate_random_walk(data: &Data, cfg: &Config, seed: u64) -> Result<Resu
 
 /// Metrics per split and set (`val_unseen/r2r`, `val_unseen/block1`, …).
 pub fn evaluate(
-    model: &GlocalTextPathNavCMT,
+    model: &Navigator,
     data: &Data,
     cfg: &Config,
     device: &Device,

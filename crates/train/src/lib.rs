@@ -6,6 +6,7 @@ pub mod config;
 pub mod data;
 pub mod error;
 pub mod eval;
+pub mod navigator;
 pub mod params;
 pub mod sampling;
 
@@ -13,24 +14,23 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
-use obvln_agent::{
-    AgentConfig, AgentError, DuetPolicy, Feedback, GraphMode, RolloutOutput, RolloutSettings,
-};
-use obvln_duet::{DuetConfig, GlocalTextPathNavCMT};
+use obvln_agent::{A2cSettings, AgentConfig, Feedback, GraphMode, RolloutOutput};
+use obvln_duet::DuetConfig;
 use obvln_env::{EnvConfig, Episode, NavEnv, block_episode, r2r_episode};
+use obvln_hamt::HamtConfig;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
 pub use checkpoint::{BestKey, TrainState};
-pub use config::{Algorithm, Config, DeviceSpec, ModelKind, Preset};
+pub use config::{Algorithm, Config, DeviceSpec, DuetSizes, HamtSizes, ModelKind, Preset};
 use data::{Data, OrderCache, TrainItem};
 pub use error::{Result, TrainError};
 pub use eval::{EvalSet, ResultKey, Results, SetMetrics, evaluate};
-use params::{clip_grad_norm, stable_param_ids};
+pub use navigator::{HamtPair, Navigator, NavigatorConfig};
+use params::clip_grad_norm;
 use sampling::Strategy;
 
 /// Options that are not part of the experiment (CLI / tests).
@@ -47,9 +47,15 @@ pub struct RunOptions {
 }
 
 /// The model configuration for `cfg`, sized to the data (vocabulary, feature width): the
-/// preset, then the sizes of `[model.<kind>]`. Every write to a `DuetConfig` field is here.
-pub fn model_config(cfg: &Config, vocab_size: usize, feature_dim: usize) -> DuetConfig {
-    let ModelKind::Duet(s) = &cfg.model.kind;
+/// preset, then the sizes of `[model.<kind>]`. Every write to a model config field is here.
+pub fn model_config(cfg: &Config, vocab_size: usize, feature_dim: usize) -> NavigatorConfig {
+    match &cfg.model.kind {
+        ModelKind::Duet(s) => NavigatorConfig::Duet(duet_config(cfg, s, vocab_size, feature_dim)),
+        ModelKind::Hamt(s) => NavigatorConfig::Hamt(hamt_config(cfg, s, vocab_size, feature_dim)),
+    }
+}
+
+fn duet_config(cfg: &Config, s: &DuetSizes, vocab_size: usize, feature_dim: usize) -> DuetConfig {
     let mut m = match cfg.model.preset {
         Preset::Tiny => DuetConfig::tiny(),
         Preset::Base => DuetConfig::base(),
@@ -72,6 +78,39 @@ pub fn model_config(cfg: &Config, vocab_size: usize, feature_dim: usize) -> Duet
     m
 }
 
+fn hamt_config(cfg: &Config, s: &HamtSizes, vocab_size: usize, feature_dim: usize) -> HamtConfig {
+    let mut m = match cfg.model.preset {
+        Preset::Tiny => HamtConfig::tiny(),
+        Preset::Base => HamtConfig::base(),
+    };
+    m.bert.vocab_size = vocab_size;
+    m.image_feat_size = feature_dim;
+    m.bert.max_position_embeddings = m.bert.max_position_embeddings.max(cfg.data.max_instr_len);
+    // one history position per move, the last move included
+    m.max_action_steps = m.max_action_steps.max(cfg.agent.max_action_len + 1);
+    m.bert.hidden_size = s.hidden_size.unwrap_or(m.bert.hidden_size);
+    m.bert.num_attention_heads = s.num_attention_heads.unwrap_or(m.bert.num_attention_heads);
+    m.bert.intermediate_size = s.intermediate_size.unwrap_or(m.bert.intermediate_size);
+    m.num_l_layers = s.num_l_layers.unwrap_or(m.num_l_layers);
+    m.num_x_layers = s.num_x_layers.unwrap_or(m.num_x_layers);
+    m.num_h_pano_layers = s.num_h_pano_layers.unwrap_or(m.num_h_pano_layers);
+    m.hist_enc_pano = s.hist_enc_pano.unwrap_or(m.hist_enc_pano);
+    m.feat_dropout = s.feat_dropout.unwrap_or(m.feat_dropout);
+    m.critic_dropout = s.critic_dropout.unwrap_or(m.critic_dropout);
+    if let Some(p) = s.dropout {
+        m.bert.hidden_dropout_prob = p;
+        m.bert.attention_probs_dropout_prob = p;
+        m.pred_head_dropout_prob = p;
+    }
+    if let Some(t) = s.train_language {
+        m.fix_lang_embedding = !t;
+    }
+    if let Some(t) = s.train_history {
+        m.fix_hist_embedding = !t;
+    }
+    m
+}
+
 /// The agent settings of `cfg`.
 pub fn agent_config(cfg: &Config) -> AgentConfig {
     AgentConfig {
@@ -81,32 +120,6 @@ pub fn agent_config(cfg: &Config) -> AgentConfig {
         theta: cfg.agent.theta,
         expert_goal: cfg.agent.expert_goal,
     }
-}
-
-/// One rollout of the DUET policy on `episodes`.
-#[allow(clippy::too_many_arguments)]
-pub fn rollout(
-    model: &GlocalTextPathNavCMT,
-    agent: &AgentConfig,
-    env: &mut NavEnv,
-    episodes: Vec<Episode>,
-    feedback: Feedback,
-    train_ml: bool,
-    rng: &mut ChaCha8Rng,
-    device: &Device,
-) -> Result<RolloutOutput, AgentError> {
-    let policy = DuetPolicy {
-        model,
-        config: *agent,
-        device: device.clone(),
-    };
-    let settings = RolloutSettings {
-        feedback,
-        train_ml,
-        max_action_len: agent.max_action_len,
-        train_rl: false,
-    };
-    obvln_agent::rollout(&policy, env, episodes, settings, rng)
 }
 
 /// Env settings for training (`training = true`) or evaluation envs.
@@ -149,32 +162,23 @@ pub enum Weights<'a> {
 /// and export all build their model here.
 pub fn build_model(
     cfg: &Config,
-    mcfg: &DuetConfig,
+    mcfg: &NavigatorConfig,
     device: &Device,
     weights: Weights,
-) -> Result<GlocalTextPathNavCMT> {
+) -> Result<Navigator> {
     mcfg.validate()?;
     device.seed(cfg.seed);
     let mut model = mcfg.init(device);
     match weights {
         Weights::Config if !cfg.model.checkpoint.is_empty() => {
             let path = Path::new(&cfg.model.checkpoint);
-            let report = model
-                .load_official(path)
-                .map_err(|source| TrainError::Pretrained {
-                    path: path.to_path_buf(),
-                    source,
-                })?;
-            tracing::info!(
-                loaded = report.loaded.len(),
-                missing = report.missing.len(),
-                "initialised from official checkpoint"
-            );
+            model.load_official(path, false)?;
+            tracing::info!("initialised from official checkpoint {}", path.display());
         }
         Weights::Config => {}
-        Weights::File { path, strict } => checkpoint::load_weights(path, &mut model, strict)?,
+        Weights::File { path, strict } => model.load_official(path, strict)?,
     }
-    Ok(stable_param_ids(model))
+    Ok(model.with_stable_ids())
 }
 
 pub(crate) fn mix(seed: u64, a: u64, b: u64) -> u64 {
@@ -259,13 +263,15 @@ pub struct Trainer {
     pub cfg: Config,
     pub data: Data,
     pub device: Device,
-    pub model: GlocalTextPathNavCMT,
+    pub model: Navigator,
+    /// One AdamW for all parameters (HAMT's navigator and critic included: per-parameter state,
+    /// the same as the reference's two AdamW instances with equal settings).
     pub optim: ModuleOptimizer,
     pub state: TrainState,
     pub env: NavEnv,
     pub aug_env: NavEnv,
     pub agent: AgentConfig,
-    pub model_config: DuetConfig,
+    pub model_config: NavigatorConfig,
     /// Epoch orders of the R2R (0) and augmentation (1) lists.
     pub orders: [OrderCache; 2],
 }
@@ -277,6 +283,7 @@ impl Trainer {
         &mut self,
         use_aug: bool,
         feedback: Feedback,
+        train_rl: bool,
         rng: &mut ChaCha8Rng,
     ) -> Result<(RolloutOutput, f64)> {
         let items = if use_aug {
@@ -297,13 +304,13 @@ impl Trainer {
         } else {
             &mut self.env
         };
-        let out = rollout(
-            &self.model,
+        let out = self.model.rollout(
             &self.agent,
             env,
             eps,
             feedback,
-            true,
+            !train_rl,
+            train_rl,
             rng,
             &self.device,
         )?;
@@ -322,11 +329,14 @@ impl Trainer {
         )
     }
 
-    /// One DUET dagger iteration (`Seq2SeqAgent.train` of
-    /// <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/agent_base.py>),
-    /// top to bottom:
-    /// zero loss → teacher-forced rollout on a new batch (weight `ml_weight`) → sampled rollout on
-    /// another new batch (weight 1) → NaN guard → one backward → global grad-norm clip → AdamW step.
+    /// One training iteration (`Seq2SeqAgent.train` of
+    /// <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/agent_base.py>, HAMT's
+    /// `Seq2SeqCMTAgent.train` of
+    /// <https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/r2r/agent_cmt.py>), top to
+    /// bottom: zero loss → teacher-forced rollout on a new batch (weight `ml_weight`) → sampled
+    /// rollout on another new batch (DUET dagger: its cross-entropy, weight 1; HAMT a2c: the
+    /// actor-critic loss) → NaN guard → one backward → grad-norm clip of the navigator → AdamW
+    /// step (HAMT: the navigator's and the critic's).
     pub fn train_iteration(&mut self, inject_nan: bool) -> Result<IterStats> {
         // a copy, so the rollouts below can borrow `self` mutably
         let cfg = &self.cfg.clone();
@@ -339,7 +349,7 @@ impl Trainer {
         let mut loss: Option<Tensor<1>> = None;
         let mut add = |l: Option<Tensor<1>>, w: f64| {
             if let Some(l) = l {
-                let l = l.mul_scalar(w / bsz);
+                let l = l.mul_scalar(w);
                 loss = Some(match loss.take() {
                     Some(acc) => acc + l,
                     None => l,
@@ -348,26 +358,39 @@ impl Trainer {
         };
 
         // (a) teacher forcing
-        let imitation_only = cfg.train.algorithm == Algorithm::Imitation;
-        let teacher_weight = if imitation_only {
+        let algorithm = cfg.train.algorithm;
+        let teacher_weight = if algorithm == Algorithm::Imitation {
             1.0
         } else {
             cfg.train.ml_weight
         };
         let mut alpha = 0.0;
         if teacher_weight > 0.0 {
-            let (out, a) = self.rollout_new_batch(use_aug, Feedback::Teacher, &mut rng)?;
+            let (out, a) = self.rollout_new_batch(use_aug, Feedback::Teacher, false, &mut rng)?;
             alpha = a;
-            add(out.ml_loss, teacher_weight);
+            add(out.ml_loss, teacher_weight / bsz);
         }
 
-        // (b) student forcing with sampling
+        // (b) sampling: DUET's cross-entropy, or HAMT's actor-critic loss
         let mut entropy = 0.0;
-        if !imitation_only {
-            let (out, a) = self.rollout_new_batch(use_aug, Feedback::Sample, &mut rng)?;
+        if algorithm != Algorithm::Imitation {
+            let rl = algorithm == Algorithm::A2c;
+            let (out, a) = self.rollout_new_batch(use_aug, Feedback::Sample, rl, &mut rng)?;
             alpha = a;
             entropy = out.entropy;
-            add(out.ml_loss, 1.0);
+            match (&out.rl, &self.model) {
+                (Some(trace), Navigator::Hamt(p)) => {
+                    let settings = A2cSettings {
+                        gamma: cfg.train.gamma,
+                        entropy_weight: cfg.train.entropy_weight,
+                        normalize: cfg.train.rl_normalize,
+                    };
+                    let critic = |s: Tensor<2>| p.critic.forward(s);
+                    let rl_loss = obvln_agent::a2c_loss(trace, &critic, settings, &self.device)?;
+                    add(Some(rl_loss), 1.0);
+                }
+                _ => add(out.ml_loss, 1.0 / bsz),
+            }
         }
 
         // NaN guard before anything touches the weights
@@ -386,18 +409,37 @@ impl Trainer {
             });
         }
 
-        // backward, clip, step
-        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
-        let grad_norm = clip_grad_norm(&self.model, &mut grads, cfg.optim.clip_norm);
-        if !grad_norm.is_finite() {
-            return Err(TrainError::NonFinite {
-                what: "gradient norm",
-                value: grad_norm,
-                iteration: it,
-            });
-        }
+        // backward, clip (the navigator only), step
+        let mut grads = loss.backward();
+        let lr = cfg.optim.lr;
+        let non_finite = |grad_norm: f64| TrainError::NonFinite {
+            what: "gradient norm",
+            value: grad_norm,
+            iteration: it,
+        };
         // `step` consumes the module; the clone shares the tensors
-        self.model = self.optim.step(cfg.optim.lr, self.model.clone(), grads);
+        let grad_norm = match &mut self.model {
+            Navigator::Duet(m) => {
+                let mut g = GradientsParams::from_module(&mut grads, m);
+                let grad_norm = clip_grad_norm(m, &mut g, cfg.optim.clip_norm);
+                if !grad_norm.is_finite() {
+                    return Err(non_finite(grad_norm));
+                }
+                *m = self.optim.step(lr, m.clone(), g);
+                grad_norm
+            }
+            Navigator::Hamt(p) => {
+                let mut g = GradientsParams::from_module(&mut grads, &p.model);
+                let gc = GradientsParams::from_module(&mut grads, &p.critic);
+                let grad_norm = clip_grad_norm(&p.model, &mut g, cfg.optim.clip_norm);
+                if !grad_norm.is_finite() {
+                    return Err(non_finite(grad_norm));
+                }
+                p.model = self.optim.step(lr, p.model.clone(), g);
+                p.critic = self.optim.step(lr, p.critic.clone(), gc);
+                grad_norm
+            }
+        };
         self.state.step += 1;
         Ok(IterStats {
             loss: loss_value as f64,

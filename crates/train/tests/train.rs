@@ -210,7 +210,9 @@ fn libtorch_cpu_matches_flex() {
     let runs = tmp.path().join("runs");
     let extra = "";
     let mut base = config(&root, &runs, "flex", extra);
-    let train::ModelKind::Duet(sizes) = &mut base.model.kind;
+    let train::ModelKind::Duet(sizes) = &mut base.model.kind else {
+        panic!("the test config is DUET")
+    };
     sizes.dropout = Some(0.0);
     sizes.feat_dropout = Some(0.0);
     base.train.iterations = 3;
