@@ -191,3 +191,17 @@ fn hamt_config_rules_name_the_key() {
     );
     assert!(e.contains("model.hamt.critic_dropout"), "{e}");
 }
+
+#[test]
+fn every_shipped_config_parses() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            Config::load(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            n += 1;
+        }
+    }
+    assert!(n >= 10, "{n} configs in {}", dir.display());
+}
