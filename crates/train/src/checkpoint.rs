@@ -1,6 +1,8 @@
 //! Checkpoints: a directory `{model.safetensors (official keys), optimizer.bpk (burn's AdamW
-//! state, burnpack), state.json (step, data cursors, RNG seed, best scores), config.toml}` that is
-//! replaced atomically (written beside it, then renamed).
+//! state, burnpack), state.json (step, data cursors, RNG seed, best scores, and the SHA-256 of
+//! every other file), config.toml, model_config.json}` that is replaced atomically (written beside
+//! it, then renamed). The resumable `latest` keeps its predecessor as `previous` (rotation by
+//! rename); resuming verifies the checksums and falls back to `previous` when `latest` is damaged.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -12,6 +14,7 @@ use crate::navigator::{Navigator, NavigatorConfig};
 use burn::optim::ModuleOptimizer;
 use burn::tensor::Bytes;
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
 use crate::data::Cursor;
 use crate::error::{Result, TrainError};
@@ -108,12 +111,45 @@ impl TrainState {
 
 pub const MODEL_FILE: &str = "model.safetensors";
 pub const OPTIM_FILE: &str = "optimizer.bpk";
+/// The resumable checkpoint `latest` replaced last (kept for the fallback).
+pub const PREVIOUS: &str = "previous";
 pub const STATE_FILE: &str = "state.json";
 pub const CONFIG_FILE: &str = "config.toml";
 /// The resumable checkpoint of a run.
 pub const LATEST: &str = "latest";
 /// The model sizes (`DuetConfig` / `HamtConfig`, official field names), for tools that rebuild the model.
 pub const MODEL_CONFIG_FILE: &str = "model_config.json";
+
+/// `state.json`: the train state and the SHA-256 (hex) of every other file of the checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct StateFile {
+    #[serde(flatten)]
+    state: TrainState,
+    /// File name → SHA-256; absent in checkpoints written before checksums (not verified then).
+    #[serde(default)]
+    files: BTreeMap<String, String>,
+}
+
+/// SHA-256 of a file, hex.
+pub fn sha256_file(path: &Path) -> Result<String> {
+    let mut f = fs::File::open(path).map_err(|source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut h = Sha256::new();
+    std::io::copy(&mut f, &mut h).map_err(|source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// Where a checkpoint write fails on purpose (tests of the failure path).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InjectFailure {
+    /// After the model file is written into the temporary directory (a disk that fills up).
+    AfterModel,
+}
 
 /// Writes a checkpoint directory atomically: everything goes to `<dir>.tmp.<pid>` first; the old
 /// directory is replaced only when all files are complete.
@@ -124,6 +160,7 @@ pub fn save(
     optim: Option<&ModuleOptimizer>,
     state: &TrainState,
     config_toml: &str,
+    inject: Option<InjectFailure>,
 ) -> Result<()> {
     let name = dir
         .file_name()
@@ -145,37 +182,124 @@ pub fn save(
         fs::create_dir_all(&tmp).map_err(io(&tmp))?;
         let bytes = model.export_official_bytes()?;
         obvln_io::atomic_write_bytes(&tmp.join(MODEL_FILE), &bytes)?;
+        if inject == Some(InjectFailure::AfterModel) {
+            return Err(TrainError::Io {
+                path: tmp.join(OPTIM_FILE),
+                source: std::io::Error::other("injected write failure (no space left on device)"),
+            });
+        }
         if let Some(o) = optim {
             let ob = o
                 .into_bytes()
                 .map_err(|e| TrainError::checkpoint(dir, format!("optimizer state: {e}")))?;
             obvln_io::atomic_write_bytes(&tmp.join(OPTIM_FILE), &ob)?;
         }
-        obvln_io::atomic_write_json(&tmp.join(STATE_FILE), state, Some(2))?;
         obvln_io::atomic_write_bytes(&tmp.join(CONFIG_FILE), config_toml.as_bytes())?;
         obvln_io::atomic_write_json(
             &tmp.join(MODEL_CONFIG_FILE),
             &model_config.to_json(),
             Some(2),
         )?;
+        // state.json last: it records the checksums of everything else
+        let mut files = BTreeMap::new();
+        for f in [MODEL_FILE, OPTIM_FILE, CONFIG_FILE, MODEL_CONFIG_FILE] {
+            let p = tmp.join(f);
+            if p.is_file() {
+                files.insert(f.to_string(), sha256_file(&p)?);
+            }
+        }
+        let sf = StateFile {
+            state: state.clone(),
+            files,
+        };
+        obvln_io::atomic_write_json(&tmp.join(STATE_FILE), &sf, Some(2))?;
         Ok(())
     })();
     if let Err(e) = result {
         let _ = fs::remove_dir_all(&tmp);
         return Err(TrainError::checkpoint(dir, e));
     }
-    let old = parent.join(format!(".{name}.old.{}", std::process::id()));
+    // `latest` rotates into `previous`; other checkpoints are replaced
+    let rotate = name == LATEST;
+    let old = if rotate {
+        parent.join(PREVIOUS)
+    } else {
+        parent.join(format!(".{name}.old.{}", std::process::id()))
+    };
     if dir.exists() {
+        let _ = fs::remove_dir_all(&old);
         fs::rename(dir, &old).map_err(|e| TrainError::checkpoint(dir, e))?;
     }
     fs::rename(&tmp, dir).map_err(|e| TrainError::checkpoint(dir, e))?;
-    let _ = fs::remove_dir_all(&old);
+    if !rotate {
+        let _ = fs::remove_dir_all(&old);
+    }
     Ok(())
 }
 
-/// Reads `state.json` of a checkpoint.
+/// Reads `state.json` of a checkpoint and verifies the checksums it records: the state, or what
+/// is wrong.
+pub fn verify(dir: &Path) -> std::result::Result<TrainState, String> {
+    let sf: StateFile = obvln_io::read_json(&dir.join(STATE_FILE)).map_err(|e| e.to_string())?;
+    if !dir.join(MODEL_FILE).is_file() {
+        return Err(format!("{} is missing", dir.join(MODEL_FILE).display()));
+    }
+    for (f, want) in &sf.files {
+        let p = dir.join(f);
+        let got = sha256_file(&p).map_err(|e| e.to_string())?;
+        if &got != want {
+            return Err(format!(
+                "{}: checksum {got} differs from the recorded {want} (damaged or partial)",
+                p.display()
+            ));
+        }
+    }
+    Ok(sf.state)
+}
+
+/// The checkpoint to resume from: `latest` if it verifies, else `previous` (with a warning that
+/// names what was wrong and the iteration it resumes from); an error if neither does.
+pub fn resume_checkpoint(latest: &Path) -> Result<(PathBuf, TrainState)> {
+    let problem = match verify(latest) {
+        Ok(st) => return Ok((latest.to_path_buf(), st)),
+        Err(p) => p,
+    };
+    let previous = latest
+        .parent()
+        .map(|p| p.join(PREVIOUS))
+        .unwrap_or_else(|| PathBuf::from(PREVIOUS));
+    match verify(&previous) {
+        Ok(st) => {
+            tracing::warn!(
+                "--resume: {} is not usable ({problem}); resuming from {} at iteration {}",
+                latest.display(),
+                previous.display(),
+                st.step
+            );
+            eprintln!(
+                "warning: {} is not usable ({problem}); resuming from {} at iteration {}",
+                latest.display(),
+                previous.display(),
+                st.step
+            );
+            Ok((previous, st))
+        }
+        Err(p2) => Err(TrainError::checkpoint(
+            latest,
+            format!(
+                "--resume: no usable checkpoint: {} ({problem}); {} ({p2})",
+                latest.display(),
+                previous.display()
+            ),
+        )),
+    }
+}
+
+/// Reads `state.json` of a checkpoint (checksums not verified: see [`verify`]).
 pub fn load_state(dir: &Path) -> Result<TrainState> {
-    obvln_io::read_json(&dir.join(STATE_FILE)).map_err(|e| TrainError::checkpoint(dir, e))
+    obvln_io::read_json::<StateFile>(&dir.join(STATE_FILE))
+        .map(|sf| sf.state)
+        .map_err(|e| TrainError::checkpoint(dir, e))
 }
 
 /// Loads the model weights of a checkpoint into `model` (ids are kept).

@@ -59,6 +59,16 @@ pub enum TrainError {
     Model(#[from] obvln_duet::DuetError),
     #[error(transparent)]
     Hamt(#[from] obvln_hamt::HamtError),
+    /// SIGINT/SIGTERM: the iteration finished and a resumable checkpoint was written.
+    #[error(
+        "interrupted after iteration {step}; checkpoint written to {latest}; continue with the same command and --resume"
+    )]
+    Interrupted { step: u64, latest: PathBuf },
+    /// Another process holds the run directory.
+    #[error(
+        "{dir}: run directory in use by process {holder} (one writer per run; stop it or pick another name)"
+    )]
+    Locked { dir: PathBuf, holder: String },
     /// A rollout.
     #[error(transparent)]
     Agent(#[from] obvln_agent::AgentError),

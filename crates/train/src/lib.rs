@@ -6,6 +6,8 @@ pub mod config;
 pub mod data;
 pub mod error;
 pub mod eval;
+pub mod interrupt;
+pub mod lock;
 pub mod navigator;
 pub mod params;
 pub mod sampling;
@@ -42,6 +44,8 @@ pub struct RunOptions {
     pub stop_after: Option<u64>,
     /// Test hook: the loss of this (0-based) iteration is replaced by NaN.
     pub inject_nan_at: Option<u64>,
+    /// Test hook: the checkpoint written after this iteration fails midway (as on a full disk).
+    pub inject_write_failure_at: Option<u64>,
     /// Show the progress bar.
     pub progress: bool,
 }
@@ -274,6 +278,8 @@ pub struct Trainer {
     pub model_config: NavigatorConfig,
     /// Epoch orders of the R2R (0) and augmentation (1) lists.
     pub orders: [OrderCache; 2],
+    /// Test hook ([`RunOptions::inject_write_failure_at`]).
+    pub inject_write_failure_at: Option<u64>,
 }
 
 impl Trainer {
@@ -319,6 +325,8 @@ impl Trainer {
 
     /// Writes a checkpoint directory (atomically); `with_optimizer` for resumable ones.
     fn save_checkpoint(&self, dir: &Path, with_optimizer: bool, config_toml: &str) -> Result<()> {
+        let inject = (self.inject_write_failure_at == Some(self.state.step))
+            .then_some(checkpoint::InjectFailure::AfterModel);
         checkpoint::save(
             dir,
             &self.model,
@@ -326,6 +334,7 @@ impl Trainer {
             with_optimizer.then_some(&self.optim),
             &self.state,
             config_toml,
+            inject,
         )
     }
 
@@ -535,17 +544,20 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
     let mut optim = optimizer(cfg);
     let mut state = TrainState::new(cfg.seed);
     if resume {
-        if !paths.latest.join(checkpoint::STATE_FILE).is_file() {
+        if !paths.latest.join(checkpoint::STATE_FILE).is_file()
+            && !paths.latest.with_file_name(checkpoint::PREVIOUS).is_dir()
+        {
             return Err(TrainError::checkpoint(
                 &paths.latest,
                 "--resume: no checkpoint (state.json) there",
             ));
         }
-        checkpoint::load_model(&paths.latest, &mut model)?;
-        if paths.latest.join(checkpoint::OPTIM_FILE).is_file() {
-            optim = checkpoint::load_optimizer(&paths.latest, optim)?;
+        let (dir, st) = checkpoint::resume_checkpoint(&paths.latest)?;
+        checkpoint::load_model(&dir, &mut model)?;
+        if dir.join(checkpoint::OPTIM_FILE).is_file() {
+            optim = checkpoint::load_optimizer(&dir, optim)?;
         }
-        state = checkpoint::load_state(&paths.latest)?;
+        state = st;
         if state.seed != cfg.seed {
             return Err(TrainError::checkpoint(
                 &paths.latest,
@@ -556,7 +568,7 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
             ));
         }
         truncate_metrics(&paths.metrics, state.step)?;
-        tracing::info!(step = state.step, "resumed from {}", paths.latest.display());
+        tracing::info!(step = state.step, "resumed from {}", dir.display());
     }
     let env = NavEnv::new(
         data.world.clone(),
@@ -582,6 +594,7 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
         aug_env,
         model_config: mcfg,
         orders: Default::default(),
+        inject_write_failure_at: None,
     })
 }
 
@@ -633,12 +646,15 @@ fn eval_and_checkpoint(tr: &mut Trainer, paths: &RunPaths, config_toml: &str) ->
 /// The whole training run: `setup`, iterations with logging, eval + checkpoints every
 /// `train.eval_interval`, NaN guard. Returns the final state.
 pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
-    let mut tr = setup(cfg, opts.resume)?;
     let paths = RunPaths::new(cfg);
     std::fs::create_dir_all(&paths.dir).map_err(|source| TrainError::Io {
         path: paths.dir.clone(),
         source,
     })?;
+    // one writer per run directory, for the life of this call (the OS drops it on kill -9)
+    let _lock = lock::RunLock::acquire(&paths.dir)?;
+    let mut tr = setup(cfg, opts.resume)?;
+    tr.inject_write_failure_at = opts.inject_write_failure_at;
     let config_file = paths.dir.join("config.toml");
     let config_toml = toml::to_string(cfg).map_err(|e| TrainError::Io {
         path: config_file.clone(),
@@ -685,10 +701,18 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
             loss_sum = 0.0;
             n_loss = 0;
         }
+        let stop = interrupt::requested();
         if step % cfg.train.eval_interval == 0 || step == total {
             pb.suspend(|| eval_and_checkpoint(&mut tr, &paths, &config_toml))?;
-        } else if step == end {
+        } else if step == end || stop {
             tr.save_checkpoint(&paths.latest, true, &config_toml)?;
+        }
+        if stop && step < total {
+            pb.abandon();
+            return Err(TrainError::Interrupted {
+                step,
+                latest: paths.latest.clone(),
+            });
         }
     }
     pb.finish_and_clear();

@@ -9,7 +9,7 @@ use clap::{CommandFactory, FromArgMatches, Parser};
 #[derive(Parser)]
 #[command(
     name = "train",
-    about = "Fine-tune DUET on R2R + R2R-UNO (Basic, +OE, +ObVLN)"
+    about = "Fine-tune DUET or HAMT on R2R + R2R-UNO (Basic, +OE, +ObVLN)"
 )]
 struct Cli {
     /// TOML configuration: a path, or the name of a shipped config (`duet_obvln.toml`, `.toml`
@@ -78,8 +78,10 @@ fn main() -> Result<()> {
         resume: cli.resume,
         stop_after: cli.stop_after,
         inject_nan_at: None,
+        inject_write_failure_at: None,
         progress: !cli.no_progress,
     };
+    train::interrupt::install();
     let state = train::run(&cfg, &opts)?;
     tracing::info!(step = state.step, run = %cfg.run_dir().display(), "done");
     for (k, (spl, step)) in &state.best {

@@ -1,0 +1,226 @@
+//! Losing or corrupting work: one writer per run directory (a second `train` process exits at
+//! once), checkpoint checksums with the fallback to `previous`, a checkpoint write that fails
+//! midway, and SIGINT finishing the iteration with a resumable checkpoint.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use train::{Config, RunOptions};
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn world(dir: &Path) -> PathBuf {
+    let root = dir.join("synthetic");
+    obvln_synth::generate(&obvln_synth::SynthConfig::small(3), &root).expect("synthetic world");
+    root
+}
+
+fn text(root: &Path, runs: &Path, name: &str, iterations: u64) -> String {
+    format!(
+        r#"name = "{name}"
+runs_dir = "{runs}"
+seed = 5
+[data]
+root = "{root}"
+train_blocks = [1]
+eval_blocks = [1]
+eval_splits = ["val_unseen"]
+max_instr_len = 40
+max_eval_episodes = 2
+[model]
+preset = "tiny"
+[model.duet]
+hidden_size = 32
+intermediate_size = 64
+[agent]
+max_action_len = 4
+[train]
+iterations = {iterations}
+batch_size = 2
+eval_interval = 2
+log_every = 1
+[optim]
+lr = 1e-3
+"#,
+        runs = runs.display(),
+        root = root.display()
+    )
+}
+
+fn config(root: &Path, runs: &Path, name: &str, iterations: u64) -> Config {
+    Config::from_toml(&text(root, runs, name, iterations), Path::new("r.toml")).unwrap()
+}
+
+#[test]
+fn a_second_writer_exits_at_once_naming_the_directory_and_the_holder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    let run = runs.join("busy");
+    std::fs::create_dir_all(&run).unwrap();
+    let _held = train::lock::RunLock::acquire(&run).unwrap();
+    // the data root does not exist: the lock is checked before anything is read
+    let cfg = tmp.path().join("busy.toml");
+    std::fs::write(&cfg, text(&tmp.path().join("nowhere"), &runs, "busy", 2)).unwrap();
+    let t = std::time::Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_train"))
+        .args(["--no-progress", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&run.display().to_string()), "{err}");
+    assert!(err.contains(&std::process::id().to_string()), "{err}");
+    assert!(err.contains("in use"), "{err}");
+    assert!(!run.join("metrics.jsonl").exists());
+    assert!(t.elapsed().as_secs() < 30);
+}
+
+#[test]
+fn a_damaged_latest_falls_back_to_previous_and_neither_is_an_error() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let root = world(tmp.path());
+    let runs = tmp.path().join("runs");
+    let cfg = config(&root, &runs, "fallback", 4);
+    train::run(&cfg, &RunOptions::default()).unwrap();
+    let ck = cfg.run_dir().join("checkpoints");
+    let (latest, previous) = (ck.join("latest"), ck.join("previous"));
+    assert_eq!(train::checkpoint::verify(&latest).unwrap().step, 4);
+    assert_eq!(train::checkpoint::verify(&previous).unwrap().step, 2);
+    // flip one byte of latest's weights
+    let model = latest.join("model.safetensors");
+    let mut bytes = std::fs::read(&model).unwrap();
+    let k = bytes.len() - 5;
+    bytes[k] ^= 0x40;
+    std::fs::write(&model, bytes).unwrap();
+    let e = train::checkpoint::verify(&latest).unwrap_err();
+    assert!(
+        e.contains("model.safetensors") && e.contains("checksum"),
+        "{e}"
+    );
+    let (dir, st) = train::checkpoint::resume_checkpoint(&latest).unwrap();
+    assert_eq!((dir, st.step), (previous.clone(), 2));
+    // the resumed run goes on from iteration 2 to the end
+    let more = config(&root, &runs, "fallback", 6);
+    let st = train::run(
+        &more,
+        &RunOptions {
+            resume: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(st.step, 6);
+    // neither usable: a clear error naming both
+    std::fs::write(latest.join("state.json"), b"{ truncated").unwrap();
+    std::fs::remove_file(ck.join("previous/model.safetensors")).unwrap();
+    let e = train::run(
+        &more,
+        &RunOptions {
+            resume: true,
+            ..Default::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("no usable checkpoint") && e.contains("previous"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_failing_checkpoint_write_stops_with_an_error_and_keeps_the_last_good_one() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let root = world(tmp.path());
+    let runs = tmp.path().join("runs");
+    let cfg = config(&root, &runs, "diskfull", 6);
+    let e = train::run(
+        &cfg,
+        &RunOptions {
+            inject_write_failure_at: Some(4),
+            ..Default::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("injected write failure"), "{e}");
+    let ck = cfg.run_dir().join("checkpoints");
+    assert_eq!(
+        train::checkpoint::verify(&ck.join("latest")).unwrap().step,
+        2
+    );
+    let leftovers: Vec<_> = std::fs::read_dir(&ck)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .filter(|n| n.contains(".tmp."))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    let st = train::run(
+        &cfg,
+        &RunOptions {
+            resume: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(st.step, 6);
+}
+
+#[test]
+fn sigint_finishes_the_iteration_and_writes_a_resumable_checkpoint() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let root = world(tmp.path());
+    let runs = tmp.path().join("runs");
+    let cfg_file = tmp.path().join("long.toml");
+    std::fs::write(&cfg_file, text(&root, &runs, "long", 100_000)).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_train"))
+        .args(["--no-progress", "--config"])
+        .arg(&cfg_file)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let metrics = runs.join("long/metrics.jsonl");
+    let t = std::time::Instant::now();
+    while std::fs::read_to_string(&metrics)
+        .map(|s| s.lines().filter(|l| l.contains("\"loss\"")).count() < 3)
+        .unwrap_or(true)
+    {
+        assert!(t.elapsed().as_secs() < 300, "training did not start");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let ok = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("interrupted after iteration") && err.contains("--resume"),
+        "{err}"
+    );
+    let latest = runs.join("long/checkpoints/latest");
+    let st = train::checkpoint::verify(&latest).unwrap();
+    assert!(st.step >= 3, "{}", st.step);
+    let logged = std::fs::read_to_string(&metrics)
+        .unwrap()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v.get("loss").is_some())
+        .filter_map(|v| v["iter"].as_u64())
+        .max()
+        .unwrap();
+    assert_eq!(
+        st.step, logged,
+        "the checkpoint is the last finished iteration"
+    );
+}
