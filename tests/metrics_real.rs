@@ -51,10 +51,9 @@ fn field(m: &EpisodeMetrics, key: &str) -> f64 {
 }
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn metrics_match_reference_on_real_graphs() {
-    let Some(data) = obvln_io::real_data_or_skip("metrics_match_reference_on_real_graphs") else {
-        return;
-    };
+    let data = obvln_io::require_real_data("metrics_match_reference_on_real_graphs");
     let conn = data.join("connectivity");
     let cases = cases();
     assert_eq!(cases.len(), 18);

@@ -96,12 +96,9 @@ fn seen_nodes_follow_the_candidates_with_their_view_centre_angle() {
 /// tokens first, then the views no candidate uses, ascending, with their angle relative to view
 /// 17 derived here from the view grid.
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn real_scan_tokens_are_candidates_then_unused_views() {
-    let Some(root) =
-        obvln_io::real_data_or_skip("real_scan_tokens_are_candidates_then_unused_views")
-    else {
-        return;
-    };
+    let root = obvln_io::require_real_data("real_scan_tokens_are_candidates_then_unused_views");
     let scan = "17DRP5sb8fy";
     let world =
         Arc::new(obvln_env::World::load_scans(&root.join("connectivity"), &[scan]).unwrap());

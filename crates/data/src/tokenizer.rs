@@ -253,7 +253,7 @@ mod tests {
     use super::*;
 
     fn real() -> Option<BertTokenizer> {
-        let dir = obvln_io::real_data_or_skip("tokenizer (bert-base-uncased tokenizer.json)")?;
+        let dir = obvln_io::require_real_data("tokenizer (bert-base-uncased tokenizer.json)");
         let file = dir.join("tokenizer").join("tokenizer.json");
         if !file.is_file() {
             eprintln!("SKIPPED tokenizer test: {} is missing", file.display());
@@ -263,6 +263,7 @@ mod tests {
     }
 
     #[test]
+    #[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
     fn bert_uncased_reference_encoding() {
         let Some(tok) = real() else { return };
         // Expected ids: what HuggingFace's bert-base-uncased tokenizer gives.
@@ -283,6 +284,7 @@ mod tests {
     }
 
     #[test]
+    #[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
     fn bert_truncation_and_padding_are_off() {
         let Some(tok) = real() else { return };
         // 300 words: the shipped file would truncate/pad to 128.

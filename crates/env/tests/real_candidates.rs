@@ -7,12 +7,9 @@ use std::collections::BTreeMap;
 use obvln_env::candidates::{ScanLayout, closed_form_candidates, sweep_candidates};
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn sweep_and_closed_form_agree_on_all_real_viewpoints() {
-    let Some(root) =
-        obvln_io::real_data_or_skip("sweep_and_closed_form_agree_on_all_real_viewpoints")
-    else {
-        return;
-    };
+    let root = obvln_io::require_real_data("sweep_and_closed_form_agree_on_all_real_viewpoints");
     let graphs = obvln_graph::load_all(&root.join("connectivity")).unwrap();
     assert_eq!(graphs.len(), 90);
     let mut hist: BTreeMap<usize, usize> = BTreeMap::new();
@@ -108,10 +105,9 @@ fn sweep_and_closed_form_agree_on_all_real_viewpoints() {
 }
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn relangles_file_for_all_real_scans() {
-    let Some(root) = obvln_io::real_data_or_skip("relangles_file_for_all_real_scans") else {
-        return;
-    };
+    let root = obvln_io::require_real_data("relangles_file_for_all_real_scans");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("scanvp_candview_relangles.json");
     let stats =

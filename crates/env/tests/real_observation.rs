@@ -10,11 +10,9 @@ use common::{MemStore, tagged};
 use obvln_env::{EnvConfig, Episode, NavEnv, World};
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn real_viewpoint_observation_field_by_field() {
-    let Some(root) = obvln_io::real_data_or_skip("real_viewpoint_observation_field_by_field")
-    else {
-        return;
-    };
+    let root = obvln_io::require_real_data("real_viewpoint_observation_field_by_field");
     let scan = "17DRP5sb8fy";
     let conn = root.join("connectivity");
     let raw: Vec<serde_json::Value> = serde_json::from_str(

@@ -80,10 +80,9 @@ fn small_random_graphs_match_networkx() {
 }
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn real_scans_match_networkx() {
-    let Some(dir) = obvln_io::real_data_or_skip("real_scans_match_networkx") else {
-        return;
-    };
+    let dir = obvln_io::require_real_data("real_scans_match_networkx");
     let fx = fixture("nx_real_scans.json");
     for (scan, f) in fx.as_object().unwrap() {
         let g = ScanGraph::load_scan(&dir.join("connectivity"), scan).unwrap();
@@ -127,10 +126,9 @@ fn real_scans_match_networkx() {
 }
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn all_real_scans_counts() {
-    let Some(dir) = obvln_io::real_data_or_skip("all_real_scans_counts") else {
-        return;
-    };
+    let dir = obvln_io::require_real_data("all_real_scans_counts");
     let all = obvln_graph::load_all(&dir.join("connectivity")).unwrap();
     assert_eq!(all.len(), 90);
     let included: usize = all

@@ -138,6 +138,17 @@ pub fn real_data_or_skip(test: &str) -> Option<PathBuf> {
     dir
 }
 
+/// For tests marked `#[ignore = "needs VLN_DATA_DIR…"]`: the real data root, or a panic saying
+/// what is missing — a data test that was asked to run must not pass without its data.
+pub fn require_real_data(test: &str) -> PathBuf {
+    real_data_dir().unwrap_or_else(|| {
+        panic!(
+            "{test}: needs the real Matterport3D connectivity + R2R data; set {DATA_DIR_ENV} \
+             (e.g. VLN_DATA_DIR=../shared/data) or run without --include-ignored"
+        )
+    })
+}
+
 /// A progress bar in the project's style; hidden when `len` is tiny or stderr is not a terminal.
 pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);

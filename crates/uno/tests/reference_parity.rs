@@ -37,7 +37,7 @@ fn input() -> Option<&'static UnoInput> {
     static INPUT: OnceLock<Option<UnoInput>> = OnceLock::new();
     INPUT
         .get_or_init(|| {
-            let dir = obvln_io::real_data_or_skip("R2R-UNO reference parity")?;
+            let dir = obvln_io::require_real_data("R2R-UNO reference parity");
             Some(UnoInput::load(&dir).expect("real data loads"))
         })
         .as_ref()
@@ -98,6 +98,7 @@ fn mismatching_scans(canonical_file: &[u8], expected: &Value) -> Vec<String> {
 }
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn block_edge_list_matches_reference() {
     let Some(input) = input() else { return };
     let summary = fixture("reference_summary.json");
@@ -194,16 +195,19 @@ fn check_block(nums: usize) {
 }
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn block_1_matches_reference() {
     check_block(1);
 }
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn block_2_matches_reference() {
     check_block(2);
 }
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn block_3_matches_reference() {
     check_block(3);
 }

@@ -35,10 +35,10 @@ fn fixture_dirs() -> Vec<PathBuf> {
 #[test]
 fn all_fixtures_match_the_official_model() {
     let dirs = fixture_dirs();
-    if dirs.is_empty() {
-        eprintln!("no parity fixtures under tests/fixtures yet: skipping");
-        return;
-    }
+    assert!(
+        dirs.len() >= 5,
+        "expected the committed DUET fixtures under tests/fixtures, found {dirs:?}"
+    );
     let mut failures = Vec::new();
     for dir in &dirs {
         for (backend, device) in test_devices() {

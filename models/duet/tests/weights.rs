@@ -245,10 +245,11 @@ fn shape_mismatch_is_an_error() {
 fn torch_checkpoints_load_like_the_safetensors_export() {
     let _serial = serial();
     let dir = manifest_dir().join("tests/data/pt");
-    if !dir.join("pretrained.pt").is_file() {
-        eprintln!("no .pt fixtures: skipping");
-        return;
-    }
+    assert!(
+        dir.join("pretrained.pt").is_file(),
+        "the committed .pt fixtures are missing from {}",
+        dir.display()
+    );
     let device = Device::flex();
     let fx = manifest_dir().join("tests/fixtures/h32_l2p1x2_sprel_fuse");
     let c = DuetConfig::from_json_file(&fx.join("config.json")).unwrap();

@@ -228,14 +228,14 @@ fn case_a() -> (std::path::PathBuf, HamtConfig) {
     (dir, c)
 }
 
-fn pt(name: &str) -> Option<std::path::PathBuf> {
+fn pt(name: &str) -> std::path::PathBuf {
     let p = manifest_dir().join("tests/data/pt").join(name);
-    if p.is_file() {
-        Some(p)
-    } else {
-        eprintln!("{} not there: skipping", p.display());
-        None
-    }
+    assert!(
+        p.is_file(),
+        "the committed torch fixture {} is missing",
+        p.display()
+    );
+    p
 }
 
 /// Loads `file` and checks every NavCMT tensor against the fixture's weights via re-export.
@@ -278,7 +278,7 @@ fn check_torch_file(
 #[test]
 fn pretraining_checkpoint_loads_and_reports_its_other_heads_unused() {
     let _serial = serial();
-    let Some(p) = pt("pretrained.pt") else { return };
+    let p = pt("pretrained.pt");
     let report = check_torch_file(&p, false);
     assert!(!report.navcmt.unused.is_empty());
     assert!(
@@ -302,7 +302,7 @@ fn pretraining_checkpoint_loads_and_reports_its_other_heads_unused() {
 fn fine_tuned_pickles_load_with_and_without_ddp_prefix() {
     let _serial = serial();
     for name in ["finetuned.pt", "finetuned_ddp.pt"] {
-        let Some(p) = pt(name) else { continue };
+        let p = pt(name);
         let report = check_torch_file(&p, true);
         assert_eq!(report.critic.loaded.len(), 4, "{name}");
         assert!(

@@ -242,10 +242,9 @@ fn block_set_errors() {
 }
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn real_r2r_counts() {
-    let Some(data) = obvln_io::real_data_or_skip("annotations::real_r2r_counts") else {
-        return;
-    };
+    let data = obvln_io::require_real_data("annotations::real_r2r_counts");
     let dir = data.join("R2R");
     // The released R2R files: paths 4,675 / 340 / 783, instructions 14,039 / 1,021 / 2,349.
     for (split, paths, instrs) in [
@@ -278,10 +277,9 @@ fn real_r2r_counts() {
 }
 
 #[test]
+#[ignore = "needs VLN_DATA_DIR: the real Matterport3D + R2R data (cargo test -- --include-ignored)"]
 fn real_r2r_encoded_with_bert() {
-    let Some(data) = obvln_io::real_data_or_skip("annotations::real_r2r_encoded_with_bert") else {
-        return;
-    };
+    let data = obvln_io::require_real_data("annotations::real_r2r_encoded_with_bert");
     let tok_file = data.join("tokenizer").join("tokenizer.json");
     if !tok_file.is_file() {
         eprintln!(
