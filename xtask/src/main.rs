@@ -21,6 +21,8 @@ mod features;
 mod parity;
 #[cfg(feature = "model")]
 mod plot;
+#[cfg(feature = "model")]
+mod soak;
 mod synth;
 mod uno;
 
@@ -60,6 +62,9 @@ enum Command {
     #[cfg(feature = "model")]
     #[command(hide = true)]
     DemoRun(demo::DemoRunArgs),
+    /// A long run of the demo's tiny model: memory after warm-up must stay flat, the loss finite.
+    #[cfg(feature = "model")]
+    Soak(soak::SoakArgs),
     /// Import the official HDF5 view/inpaint features into safetensors (`features import`, `info`).
     Features(features::FeaturesArgs),
     /// Generate the synthetic world (data root for the demo and tests).
@@ -89,6 +94,8 @@ fn main() -> anyhow::Result<()> {
         Command::Demo(args) => demo::run_demo(args),
         #[cfg(feature = "model")]
         Command::DemoRun(args) => demo::run_demo_one(args),
+        #[cfg(feature = "model")]
+        Command::Soak(args) => soak::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Features(args) => features::run(args),
     }

@@ -105,3 +105,33 @@ pub trait Policy {
     /// The state after the environment moved (an item that has not ended).
     fn update(&self, state: &mut Self::State, ob: &Observation);
 }
+
+/// The batch's instructions as `[B, Lt]` ids (padded with 0) and validity masks, each cut to
+/// `max_len` tokens (`Lt` = the longest kept, at least 1) — the `_language_variable` of both
+/// reference agents.
+pub fn instruction_batch(
+    episodes: &[Episode],
+    max_len: usize,
+    device: &burn::tensor::Device,
+) -> (Tensor<2, burn::tensor::Int>, Tensor<2, burn::tensor::Bool>) {
+    use burn::tensor::TensorData;
+    let b = episodes.len();
+    let lt = episodes
+        .iter()
+        .map(|e| e.instr_encoding.len().min(max_len))
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    let mut ids = vec![0i64; b * lt];
+    let mut mask = vec![false; b * lt];
+    for (i, e) in episodes.iter().enumerate() {
+        for (j, &tok) in e.instr_encoding.iter().take(max_len).enumerate() {
+            ids[i * lt + j] = tok as i64;
+            mask[i * lt + j] = true;
+        }
+    }
+    (
+        Tensor::from_data(TensorData::new(ids, [b, lt]), device),
+        Tensor::from_data(TensorData::new(mask, [b, lt]), device),
+    )
+}

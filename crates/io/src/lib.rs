@@ -149,6 +149,15 @@ pub fn require_real_data(test: &str) -> PathBuf {
     })
 }
 
+/// This process's resident memory in MiB (`VmRSS` of `/proc/self/status`); `None` where that
+/// file does not exist.
+pub fn resident_memory_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
 /// A progress bar in the project's style; hidden when `len` is tiny or stderr is not a terminal.
 pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);

@@ -68,18 +68,36 @@ fn duet_config(cfg: &Config, s: &DuetSizes, vocab_size: usize, feature_dim: usiz
     m.image_feat_size = feature_dim;
     m.bert.max_position_embeddings = m.bert.max_position_embeddings.max(cfg.data.max_instr_len);
     m.max_action_steps = m.max_action_steps.max(cfg.agent.max_action_len + 1);
-    m.bert.hidden_size = s.hidden_size.unwrap_or(m.bert.hidden_size);
-    m.bert.num_attention_heads = s.num_attention_heads.unwrap_or(m.bert.num_attention_heads);
-    m.bert.intermediate_size = s.intermediate_size.unwrap_or(m.bert.intermediate_size);
+    bert_sizes(
+        &mut m.bert,
+        s.hidden_size,
+        s.num_attention_heads,
+        s.intermediate_size,
+        s.dropout,
+    );
     m.num_l_layers = s.num_l_layers.unwrap_or(m.num_l_layers);
     m.num_pano_layers = s.num_pano_layers.unwrap_or(m.num_pano_layers);
     m.num_x_layers = s.num_x_layers.unwrap_or(m.num_x_layers);
     m.feat_dropout = s.feat_dropout.unwrap_or(m.feat_dropout);
-    if let Some(p) = s.dropout {
-        m.bert.hidden_dropout_prob = p;
-        m.bert.attention_probs_dropout_prob = p;
-    }
     m
+}
+
+/// The `[model.<kind>]` overrides every BERT-based model shares; `dropout` replaces both the
+/// hidden and the attention dropout.
+fn bert_sizes(
+    b: &mut obvln_vlnbert::BertConfig,
+    hidden: Option<usize>,
+    heads: Option<usize>,
+    intermediate: Option<usize>,
+    dropout: Option<f64>,
+) {
+    b.hidden_size = hidden.unwrap_or(b.hidden_size);
+    b.num_attention_heads = heads.unwrap_or(b.num_attention_heads);
+    b.intermediate_size = intermediate.unwrap_or(b.intermediate_size);
+    if let Some(p) = dropout {
+        b.hidden_dropout_prob = p;
+        b.attention_probs_dropout_prob = p;
+    }
 }
 
 fn hamt_config(cfg: &Config, s: &HamtSizes, vocab_size: usize, feature_dim: usize) -> HamtConfig {
@@ -92,9 +110,13 @@ fn hamt_config(cfg: &Config, s: &HamtSizes, vocab_size: usize, feature_dim: usiz
     m.bert.max_position_embeddings = m.bert.max_position_embeddings.max(cfg.data.max_instr_len);
     // one history position per move, the last move included
     m.max_action_steps = m.max_action_steps.max(cfg.agent.max_action_len + 1);
-    m.bert.hidden_size = s.hidden_size.unwrap_or(m.bert.hidden_size);
-    m.bert.num_attention_heads = s.num_attention_heads.unwrap_or(m.bert.num_attention_heads);
-    m.bert.intermediate_size = s.intermediate_size.unwrap_or(m.bert.intermediate_size);
+    bert_sizes(
+        &mut m.bert,
+        s.hidden_size,
+        s.num_attention_heads,
+        s.intermediate_size,
+        s.dropout,
+    );
     m.num_l_layers = s.num_l_layers.unwrap_or(m.num_l_layers);
     m.num_x_layers = s.num_x_layers.unwrap_or(m.num_x_layers);
     m.num_h_pano_layers = s.num_h_pano_layers.unwrap_or(m.num_h_pano_layers);
@@ -102,8 +124,6 @@ fn hamt_config(cfg: &Config, s: &HamtSizes, vocab_size: usize, feature_dim: usiz
     m.feat_dropout = s.feat_dropout.unwrap_or(m.feat_dropout);
     m.critic_dropout = s.critic_dropout.unwrap_or(m.critic_dropout);
     if let Some(p) = s.dropout {
-        m.bert.hidden_dropout_prob = p;
-        m.bert.attention_probs_dropout_prob = p;
         m.pred_head_dropout_prob = p;
     }
     if let Some(t) = s.train_language {
@@ -622,7 +642,8 @@ fn eval_and_checkpoint(tr: &mut Trainer, paths: &RunPaths, config_toml: &str) ->
     }
     log_metrics(
         &paths.metrics,
-        &json!({"iter": tr.state.step, "eval": results, "eval_seconds": t0.elapsed().as_secs_f64()}),
+        &json!({"iter": tr.state.step, "eval": results, "eval_seconds": t0.elapsed().as_secs_f64(),
+                "rss_mib": obvln_io::resident_memory_mib()}),
     )?;
     for (k, m) in &results {
         tracing::info!(iter = tr.state.step, set = %k, sr = m.sr, spl = m.spl, ne = m.ne, tl = m.tl, "eval");
@@ -676,6 +697,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
     pb.set_position(tr.state.step);
     let (mut loss_sum, mut n_loss) = (0.0, 0u64);
     let t0 = Instant::now();
+    let mut since_log = Instant::now();
     while tr.state.step < end {
         let it = tr.state.step;
         let s = tr
@@ -690,7 +712,8 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
             log_metrics(
                 &paths.metrics,
                 &json!({"iter": step, "loss": loss_sum / n_loss as f64, "alpha": s.alpha, "grad_norm": s.grad_norm,
-                        "entropy": s.entropy, "seconds": t0.elapsed().as_secs_f64()}),
+                        "entropy": s.entropy, "seconds": t0.elapsed().as_secs_f64(),
+                        "iter_seconds": since_log.elapsed().as_secs_f64() / n_loss.max(1) as f64}),
             )?;
             tracing::debug!(
                 iter = step,
@@ -700,6 +723,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
             );
             loss_sum = 0.0;
             n_loss = 0;
+            since_log = Instant::now();
         }
         let stop = interrupt::requested();
         if step % cfg.train.eval_interval == 0 || step == total {

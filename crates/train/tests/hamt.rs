@@ -1,23 +1,14 @@
 //! HAMT training end to end on a small synthetic world: teacher forcing + A2C, exact resume,
 //! the frozen language and history embeddings untouched, and the config rules HAMT adds.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::*;
+
+use std::path::Path;
 
 use obvln_vlnbert::parity::read_safetensors;
 use train::{Config, RunOptions};
-
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn world(dir: &Path) -> PathBuf {
-    let root = dir.join("synthetic");
-    let cfg = obvln_synth::SynthConfig::small(3);
-    obvln_synth::generate(&cfg, &root).expect("synthetic world");
-    root
-}
 
 fn text(root: &Path, runs: &Path, name: &str, extra: &str) -> String {
     format!(
@@ -60,19 +51,6 @@ unit = "iterations"
 
 fn config(root: &Path, runs: &Path, name: &str) -> Config {
     Config::from_toml(&text(root, runs, name, ""), Path::new("hamt.toml")).expect("config")
-}
-
-fn train_lines(run_dir: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(run_dir.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
-        .filter(|v| v.get("loss").is_some())
-        .map(|mut v| {
-            v.as_object_mut().unwrap().remove("seconds");
-            v
-        })
-        .collect()
 }
 
 #[test]

@@ -2,22 +2,14 @@
 //! once), checkpoint checksums with the fallback to `previous`, a checkpoint write that fails
 //! midway, and SIGINT finishing the iteration with a resumable checkpoint.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::*;
+
+use std::path::Path;
 use std::process::Command;
 
 use train::{Config, RunOptions};
-
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn world(dir: &Path) -> PathBuf {
-    let root = dir.join("synthetic");
-    obvln_synth::generate(&obvln_synth::SynthConfig::small(3), &root).expect("synthetic world");
-    root
-}
 
 fn text(root: &Path, runs: &Path, name: &str, iterations: u64) -> String {
     format!(

@@ -1,22 +1,12 @@
 //! End-to-end training tests on a small synthetic world: exact resume, NaN guard, backends.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::*;
+
+use std::path::Path;
 
 use train::{Config, RunOptions, TrainError};
-
-/// The burn device RNG is process-global: tests that train must not run concurrently.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn world(dir: &Path) -> PathBuf {
-    let root = dir.join("synthetic");
-    let cfg = obvln_synth::SynthConfig::small(3);
-    obvln_synth::generate(&cfg, &root).expect("synthetic world");
-    root
-}
 
 fn config(root: &Path, runs: &Path, name: &str, extra: &str) -> Config {
     let text = format!(
@@ -58,19 +48,6 @@ unit = "iterations"
     Config::from_toml(&text, Path::new("test.toml")).expect("config")
 }
 
-fn train_lines(run_dir: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(run_dir.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
-        .filter(|v| v.get("loss").is_some())
-        .map(|mut v| {
-            v.as_object_mut().unwrap().remove("seconds");
-            v
-        })
-        .collect()
-}
-
 #[test]
 fn resume_continues_exactly() {
     let _g = serial();
@@ -109,6 +86,7 @@ fn resume_continues_exactly() {
         .map(|l| {
             let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
             v.as_object_mut().unwrap().remove("eval_seconds");
+            v.as_object_mut().unwrap().remove("rss_mib");
             v.to_string()
         })
         .collect();
@@ -119,6 +97,7 @@ fn resume_continues_exactly() {
         .map(|l| {
             let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
             v.as_object_mut().unwrap().remove("eval_seconds");
+            v.as_object_mut().unwrap().remove("rss_mib");
             v.to_string()
         })
         .collect();

@@ -23,22 +23,7 @@ fn manifest_dir() -> std::path::PathBuf {
 }
 
 fn official_keys() -> Vec<(String, Vec<usize>)> {
-    include_str!("data/duet_state_dict.txt")
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let (k, s) = l.split_once(' ').expect("key shape");
-            let dims = s
-                .trim()
-                .trim_start_matches('[')
-                .trim_end_matches(']')
-                .split(',')
-                .filter(|x| !x.is_empty())
-                .map(|x| x.parse().expect("dim"))
-                .collect();
-            (k.to_string(), dims)
-        })
-        .collect()
+    obvln_vlnbert::parity::parse_key_list(include_str!("data/duet_state_dict.txt"))
 }
 
 fn export_map(

@@ -78,14 +78,7 @@ impl HamtConfig {
     /// Small configuration for CPU tests and demos.
     pub fn tiny() -> Self {
         Self::new()
-            .with_bert(
-                BertConfig::new()
-                    .with_hidden_size(64)
-                    .with_num_attention_heads(2)
-                    .with_intermediate_size(128)
-                    .with_vocab_size(200)
-                    .with_max_position_embeddings(64),
-            )
+            .with_bert(BertConfig::tiny())
             .with_image_feat_size(32)
             .with_num_l_layers(1)
             .with_num_x_layers(1)

@@ -3,60 +3,26 @@
 
 mod common;
 
-use std::path::PathBuf;
-
 use common::manifest_dir;
 use obvln_hamt::parity::{OUTPUT_NAMES, run_fixture};
-use obvln_vlnbert::parity::compare_outputs;
+use obvln_vlnbert::parity::{check_fixtures, fixture_dirs};
 use obvln_vlnbert::test_devices;
 
 const TOL: f64 = 1e-4;
 
-fn fixture_dirs() -> Vec<PathBuf> {
-    let root = manifest_dir().join("tests/fixtures");
-    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&root)
-        .map(|rd| {
-            rd.filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| {
-                    p.join("config.json").is_file() && p.join("outputs.safetensors").is_file()
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    dirs.sort();
-    dirs
-}
-
 #[test]
 fn all_fixtures_match_the_official_model() {
-    let dirs = fixture_dirs();
+    let dirs = fixture_dirs(&manifest_dir().join("tests/fixtures"));
     assert!(
         dirs.len() >= 4,
-        "expected the committed HAMT fixtures under tests/fixtures, found {dirs:?}"
+        "expected the committed fixtures under tests/fixtures, found {dirs:?}"
     );
-    let mut failures = Vec::new();
-    for dir in &dirs {
-        for (backend, device) in test_devices() {
-            let (_, outs) =
-                run_fixture(dir, &device).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
-            let errs =
-                compare_outputs(&outs, &dir.join("outputs.safetensors"), &OUTPUT_NAMES).unwrap();
-            assert_eq!(errs.len(), OUTPUT_NAMES.len());
-            for e in errs {
-                eprintln!(
-                    "{} [{backend}] {:<16} rel_err {:.3e} inf_mismatch {} shape_ok {}",
-                    dir.file_name().unwrap().to_string_lossy(),
-                    e.name,
-                    e.rel_err,
-                    e.inf_mismatch,
-                    e.shape_ok
-                );
-                if !e.passes(TOL) {
-                    failures.push(format!("{} [{backend}] {e:?}", dir.display()));
-                }
-            }
-        }
-    }
+    let run = |dir: &std::path::Path, device: &burn::tensor::Device| {
+        run_fixture(dir, device)
+            .map(|(_, outs)| outs)
+            .map_err(|e| e.to_string())
+    };
+    let failures = check_fixtures(&dirs, &OUTPUT_NAMES, TOL, &run);
     assert!(
         failures.is_empty(),
         "parity failures:\n{}",

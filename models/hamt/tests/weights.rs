@@ -12,23 +12,10 @@ use obvln_hamt::{HamtConfig, HamtError};
 use obvln_vlnbert::parity::{HostTensor, read_safetensors};
 
 fn official_keys() -> Vec<(String, Vec<usize>)> {
-    include_str!("data/hamt_state_dict.txt")
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let (k, s) = l.split_once(' ').expect("key shape");
-            let dims = s
-                .trim()
-                .trim_start_matches('[')
-                .trim_end_matches(']')
-                .split(',')
-                .filter(|x| !x.is_empty())
-                .map(|x| x.parse().expect("dim"))
-                .collect();
-            // the list names the critic's keys `critic.state2value.*`; its file has `state2value.*`
-            let k = k.strip_prefix("critic.").unwrap_or(k).to_string();
-            (k, dims)
-        })
+    // the list names the critic's keys `critic.state2value.*`; its file has `state2value.*`
+    obvln_vlnbert::parity::parse_key_list(include_str!("data/hamt_state_dict.txt"))
+        .into_iter()
+        .map(|(k, s)| (k.strip_prefix("critic.").unwrap_or(&k).to_string(), s))
         .collect()
 }
 

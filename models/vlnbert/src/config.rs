@@ -48,6 +48,17 @@ impl BertConfig {
         Self::new()
     }
 
+    /// The small BERT sizes of the models' `tiny` presets (CPU tests and demos): D 64, 2 heads,
+    /// FFN 128, 200 words, 64 positions.
+    pub fn tiny() -> Self {
+        Self::new()
+            .with_hidden_size(64)
+            .with_num_attention_heads(2)
+            .with_intermediate_size(128)
+            .with_vocab_size(200)
+            .with_max_position_embeddings(64)
+    }
+
     /// Head width D / heads.
     pub fn head_dim(&self) -> usize {
         self.hidden_size / self.num_attention_heads

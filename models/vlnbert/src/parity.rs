@@ -313,3 +313,83 @@ pub fn compare_outputs(
         })
         .collect()
 }
+
+/// A state-dict key list as made by instantiating an official model (`key [d0,d1,...]` per
+/// line, blank lines ignored) → (key, shape).
+pub fn parse_key_list(text: &str) -> Vec<(String, Vec<usize>)> {
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .filter_map(|l| {
+            let (k, s) = l.split_once(' ')?;
+            let dims = s
+                .trim()
+                .trim_start_matches('[')
+                .trim_end_matches(']')
+                .split(',')
+                .filter(|x| !x.is_empty())
+                .map(|x| x.trim().parse().ok())
+                .collect::<Option<Vec<usize>>>()?;
+            Some((k.to_string(), dims))
+        })
+        .collect()
+}
+
+/// The fixture directories under `root` (those with `config.json` and `outputs.safetensors`),
+/// sorted.
+pub fn fixture_dirs(root: &Path) -> Vec<std::path::PathBuf> {
+    let mut dirs: Vec<std::path::PathBuf> = std::fs::read_dir(root)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    p.join("config.json").is_file() && p.join("outputs.safetensors").is_file()
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    dirs.sort();
+    dirs
+}
+
+/// Runs `run` on every fixture of `dirs` and every test device, compares the outputs `names`
+/// with the fixture's reference (printing one line per output) and returns the failures of the
+/// parity criterion at `tol`.
+pub fn check_fixtures(
+    dirs: &[std::path::PathBuf],
+    names: &[&str],
+    tol: f64,
+    run: &dyn Fn(&Path, &Device) -> Result<NamedOutputs, String>,
+) -> Vec<String> {
+    let mut failures = Vec::new();
+    for dir in dirs {
+        let case = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        for (backend, device) in crate::test_devices() {
+            let outs = match run(dir, &device) {
+                Ok(o) => o,
+                Err(e) => {
+                    failures.push(format!("{} [{backend}]: {e}", dir.display()));
+                    continue;
+                }
+            };
+            let errs = match compare_outputs(&outs, &dir.join("outputs.safetensors"), names) {
+                Ok(e) => e,
+                Err(e) => {
+                    failures.push(format!("{} [{backend}]: {e}", dir.display()));
+                    continue;
+                }
+            };
+            for e in errs {
+                eprintln!(
+                    "{case} [{backend}] {:<16} rel_err {:.3e} inf_mismatch {} shape_ok {}",
+                    e.name, e.rel_err, e.inf_mismatch, e.shape_ok
+                );
+                if !e.passes(tol) {
+                    failures.push(format!("{} [{backend}] {e:?}", dir.display()));
+                }
+            }
+        }
+    }
+    failures
+}

@@ -430,25 +430,10 @@ impl Policy for DuetPolicy<'_> {
 
     /// Mode `language` once per rollout, and the text's cross-attention keys/values.
     fn encode_instructions(&self, eps: &[Episode]) -> Result<DuetInstructions, AgentError> {
-        let b = eps.len();
-        let max_len = self.config.max_instr_len;
-        let lt = eps
-            .iter()
-            .map(|e| e.instr_encoding.len().min(max_len))
-            .max()
-            .unwrap_or(1)
-            .max(1);
-        let mut ids = vec![0i64; b * lt];
-        let mut tmask = vec![false; b * lt];
-        for (i, e) in eps.iter().enumerate() {
-            for (j, &tok) in e.instr_encoding.iter().take(max_len).enumerate() {
-                ids[i * lt + j] = tok as i64;
-                tmask[i * lt + j] = true;
-            }
-        }
-        let txt_masks = bool2(tmask, [b, lt], &self.device);
+        let (txt_ids, txt_masks) =
+            crate::policy::instruction_batch(eps, self.config.max_instr_len, &self.device);
         let txt_embeds = self.model.language(LanguageInput {
-            txt_ids: int2(ids, [b, lt], &self.device),
+            txt_ids,
             txt_masks: txt_masks.clone(),
         });
         let text_context = self.model.text_context(txt_embeds.clone());

@@ -128,25 +128,10 @@ impl Policy for HamtPolicy<'_> {
     /// Mode `language` and the global history token.
     fn encode_instructions(&self, eps: &[Episode]) -> Result<HamtInstructions, AgentError> {
         let b = eps.len();
-        let max_len = self.config.max_instr_len;
-        let lt = eps
-            .iter()
-            .map(|e| e.instr_encoding.len().min(max_len))
-            .max()
-            .unwrap_or(1)
-            .max(1);
-        let mut ids = vec![0i64; b * lt];
-        let mut mask = vec![false; b * lt];
-        for (i, e) in eps.iter().enumerate() {
-            for (j, &tok) in e.instr_encoding.iter().take(max_len).enumerate() {
-                ids[i * lt + j] = tok as i64;
-                mask[i * lt + j] = true;
-            }
-        }
-        let device = &self.device;
-        let txt_masks = Tensor::<2, Bool>::from_data(TensorData::new(mask, [b, lt]), device);
+        let (txt_ids, txt_masks) =
+            crate::policy::instruction_batch(eps, self.config.max_instr_len, &self.device);
         let txt_embeds = self.model.language(LanguageInput {
-            txt_ids: Tensor::<2, Int>::from_data(TensorData::new(ids, [b, lt]), device),
+            txt_ids,
             txt_masks: txt_masks.clone(),
         });
         let global = self.model.history(HistoryInput::Global { batch: b })?;
