@@ -267,3 +267,42 @@ fn hamt_rollouts_teacher_force_the_path_and_record_the_a2c_trace() {
     assert!(model.next_action.net.l0.weight.grad(&grads).is_some());
     assert!(critic.state2value.l0.weight.grad(&grads).is_some());
 }
+
+/// Rewards recorded along a teacher-forced walk A → C → F → stop on the toy scan (d(A, F) = 4 via
+/// B or C, d(C, F) = 2), with the nDTW of each prefix against the path [A, C, F] (margin 3 m):
+/// [A] → e^(−6/9), [A, C] → e^(−2/9), [A, C, F] → 1.
+#[test]
+fn rollout_rewards_follow_the_walk_on_the_toy_scan() {
+    let _serial = serial();
+    let (_d, world) = toy_world();
+    let mut env = NavEnv::new(world, toy_features(), None, EnvConfig::default());
+    let mut ep = episode("A", 1.0, "F", &[]);
+    ep.path = vec!["A".into(), "C".into(), "F".into()];
+    let device = Device::flex();
+    device.seed(2);
+    let model = HamtConfig::tiny().with_image_feat_size(2).init(&device);
+    let policy = HamtPolicy {
+        model: &model,
+        config: HamtAgentConfig::default(),
+        device: device.clone(),
+    };
+    let settings = RolloutSettings {
+        feedback: Feedback::Teacher,
+        train_ml: false,
+        max_action_len: 15,
+        train_rl: true,
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let out = rollout(&policy, &mut env, vec![ep], settings, &mut rng).unwrap();
+    let rl = out.rl.unwrap();
+    let r: Vec<f64> = rl.rewards.iter().map(|r| r[0] as f64).collect();
+    let (n0, n1) = ((-6.0f64 / 9.0).exp(), (-2.0f64 / 9.0).exp());
+    let want = [1.0 + n1 - n0, 1.0 + 1.0 - n1, 2.0 + 2.0 * 1.0];
+    assert_eq!(r.len(), 3, "{r:?}");
+    for (g, w) in r.iter().zip(want) {
+        assert!((g - w).abs() < 1e-5, "{r:?} vs {want:?}");
+    }
+    assert!(rl.masks.iter().all(|m| m[0] == 1.0));
+    assert_eq!(rl.ended, vec![true]);
+    assert!(rl.entropies.iter().all(Option::is_none));
+}
