@@ -48,3 +48,64 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         BenchWhat::HamtStep(a) => crate::bench_hamt::run(a),
     }
 }
+
+/// Phase times of one benchmarked training iteration.
+#[cfg(feature = "model")]
+pub struct Phases {
+    start: std::time::Instant,
+    forward: f64,
+    backward: f64,
+}
+
+#[cfg(feature = "model")]
+impl Phases {
+    pub fn start() -> Self {
+        Self {
+            start: std::time::Instant::now(),
+            forward: 0.0,
+            backward: 0.0,
+        }
+    }
+
+    /// The loss is computed (and read back).
+    pub fn forward_done(&mut self) {
+        self.forward = self.start.elapsed().as_secs_f64();
+    }
+
+    /// Gradients are ready.
+    pub fn backward_done(&mut self) {
+        self.backward = self.start.elapsed().as_secs_f64();
+    }
+
+    /// Prints iteration `i`'s split and returns its total seconds (the optimizer step included).
+    pub fn finish(self, i: usize, loss: f32) -> f64 {
+        let dt = self.start.elapsed().as_secs_f64();
+        eprintln!(
+            "iteration {i}: {dt:.3} s (forward {:.3}, backward {:.3}, optimizer {:.3}), loss {loss:.4}",
+            self.forward,
+            self.backward - self.forward,
+            dt - self.backward
+        );
+        dt
+    }
+}
+
+/// Prints the JSON summary line of a step benchmark (median and min of the timed iterations).
+#[cfg(feature = "model")]
+pub fn report(
+    implementation: &str,
+    device: &str,
+    preset: &str,
+    batch: usize,
+    steps: usize,
+    mut times: Vec<f64>,
+) {
+    times.sort_by(f64::total_cmp);
+    let (median, min) = match (times.get(times.len() / 2), times.first()) {
+        (Some(m), Some(n)) => (format!("{m:.3}"), format!("{n:.3}")),
+        _ => ("null".into(), "null".into()),
+    };
+    println!(
+        "{{\"impl\": \"{implementation}\", \"device\": \"{device}\", \"preset\": \"{preset}\", \"batch\": {batch}, \"steps\": {steps}, \"median_s\": {median}, \"min_s\": {min}, \"times_s\": {times:?}}}"
+    );
+}

@@ -7,8 +7,6 @@
 //! are this step's candidate tokens; the target is the first unvisited slot. The same rollout as the
 //! PyTorch script the note names, at equal shapes.
 
-use std::time::Instant;
-
 use anyhow::Result;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::activation::log_softmax;
@@ -172,35 +170,27 @@ pub fn run(a: BenchDuetArgs) -> Result<()> {
     let mut optim = AdamWConfig::new().with_weight_decay(0.0).init();
     let mut times = Vec::new();
     for i in 0..a.warmup + a.iters {
-        let t0 = Instant::now();
+        let mut phases = crate::bench::Phases::start();
         let loss = rollout_loss(&model, &cfg, a.batch, a.steps, &device)?;
         let value: f32 = loss.clone().into_scalar();
-        let t_fwd = t0.elapsed().as_secs_f64();
+        phases.forward_done();
         let grads = GradientsParams::from_grads(loss.backward(), &model);
-        let t_bwd = t0.elapsed().as_secs_f64();
+        phases.backward_done();
         model = optim.step(1e-5, model, grads);
         // the step is lazy on some backends: read one value back so its time is counted here
         let _ = first_param_value(&model);
-        let dt = t0.elapsed().as_secs_f64();
+        let dt = phases.finish(i, value);
         if i >= a.warmup {
             times.push(dt);
         }
-        eprintln!(
-            "iteration {i}: {dt:.3} s (forward {t_fwd:.3}, backward {:.3}, optimizer {:.3}), loss {value:.4}",
-            t_bwd - t_fwd,
-            dt - t_bwd
-        );
     }
-    times.sort_by(f64::total_cmp);
-    println!(
-        "{{\"impl\": \"obvln-duet\", \"device\": \"{}\", \"preset\": \"{}\", \"batch\": {}, \"steps\": {}, \"median_s\": {:.3}, \"min_s\": {:.3}, \"times_s\": {:?}}}",
-        a.device,
-        a.preset,
+    crate::bench::report(
+        "obvln-duet",
+        &a.device.to_string(),
+        &a.preset.clone(),
         a.batch,
         a.steps,
-        times[times.len() / 2],
-        times[0],
-        times
+        times,
     );
     Ok(())
 }

@@ -10,8 +10,6 @@
 //! from the softmax, with fixed rewards and an extra visual pass for the bootstrap value. No sample
 //! ends early. The same iteration as the PyTorch script the README names, at equal shapes.
 
-use std::time::Instant;
-
 use anyhow::Result;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::activation::{log_softmax, softmax};
@@ -284,41 +282,33 @@ pub fn run(a: BenchHamtArgs) -> Result<()> {
             episode(&cfg, a.batch, a.steps, 2 * i as u64, &device),
             episode(&cfg, a.batch, a.steps, 2 * i as u64 + 1, &device),
         );
-        let t0 = Instant::now();
+        let mut phases = crate::bench::Phases::start();
         let ml = teacher_rollout(&model, &ep_tf, &device)?;
         let rl = sampled_rollout(&model, &critic, &ep_sample, i as u64 * 7919, &device)?;
         let loss = ml.mul_scalar(ML_WEIGHT / a.batch as f64) + rl;
         let value: f32 = loss.clone().into_scalar();
-        let t_fwd = t0.elapsed().as_secs_f64();
+        phases.forward_done();
         let mut grads = loss.backward();
         let mut model_grads = GradientsParams::from_module(&mut grads, &model);
         let critic_grads = GradientsParams::from_module(&mut grads, &critic);
         train::params::clip_grad_norm(&model, &mut model_grads, CLIP_NORM);
-        let t_bwd = t0.elapsed().as_secs_f64();
+        phases.backward_done();
         model = optim.step(1e-5, model, model_grads);
         critic = critic_optim.step(1e-5, critic, critic_grads);
         // the step is lazy on some backends: read one value back so its time is counted here
         let _ = first_param_value(&model);
-        let dt = t0.elapsed().as_secs_f64();
+        let dt = phases.finish(i, value);
         if i >= a.warmup {
             times.push(dt);
         }
-        eprintln!(
-            "iteration {i}: {dt:.3} s (forward {t_fwd:.3}, backward {:.3}, optimizer {:.3}), loss {value:.4}",
-            t_bwd - t_fwd,
-            dt - t_bwd
-        );
     }
-    times.sort_by(f64::total_cmp);
-    println!(
-        "{{\"impl\": \"obvln-hamt\", \"device\": \"{}\", \"preset\": \"{:?}\", \"batch\": {}, \"steps\": {}, \"median_s\": {:.3}, \"min_s\": {:.3}, \"times_s\": {:?}}}",
-        a.device,
-        a.preset,
+    crate::bench::report(
+        "obvln-hamt",
+        &a.device.to_string(),
+        &format!("{:?}", a.preset),
         a.batch,
         a.steps,
-        times[times.len() / 2],
-        times[0],
-        times
+        times,
     );
     Ok(())
 }
