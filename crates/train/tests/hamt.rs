@@ -62,23 +62,9 @@ fn hamt_a2c_trains_resumes_exactly_and_keeps_the_frozen_parts() {
     let full = config(&root, &runs, "full");
     train::run(&full, &RunOptions::default()).unwrap();
     let split = config(&root, &runs, "split");
-    let st = train::run(
-        &split,
-        &RunOptions {
-            stop_after: Some(2),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let st = train::run(&split, &stop_after(2)).unwrap();
     assert_eq!(st.step, 2);
-    let st = train::run(
-        &split,
-        &RunOptions {
-            resume: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let st = train::run(&split, &resume()).unwrap();
     assert_eq!(st.step, 4);
     let a = train_lines(&full.run_dir());
     let b = train_lines(&split.run_dir());

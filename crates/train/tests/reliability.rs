@@ -99,27 +99,12 @@ fn a_damaged_latest_falls_back_to_previous_and_neither_is_an_error() {
     assert_eq!((dir, st.step), (previous.clone(), 2));
     // the resumed run goes on from iteration 2 to the end
     let more = config(&root, &runs, "fallback", 6);
-    let st = train::run(
-        &more,
-        &RunOptions {
-            resume: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let st = train::run(&more, &resume()).unwrap();
     assert_eq!(st.step, 6);
     // neither usable: a clear error naming both
     std::fs::write(latest.join("state.json"), b"{ truncated").unwrap();
     std::fs::remove_file(ck.join("previous/model.safetensors")).unwrap();
-    let e = train::run(
-        &more,
-        &RunOptions {
-            resume: true,
-            ..Default::default()
-        },
-    )
-    .unwrap_err()
-    .to_string();
+    let e = train::run(&more, &resume()).unwrap_err().to_string();
     assert!(
         e.contains("no usable checkpoint") && e.contains("previous"),
         "{e}"
@@ -154,14 +139,7 @@ fn a_failing_checkpoint_write_stops_with_an_error_and_keeps_the_last_good_one() 
         .filter(|n| n.contains(".tmp."))
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
-    let st = train::run(
-        &cfg,
-        &RunOptions {
-            resume: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let st = train::run(&cfg, &resume()).unwrap();
     assert_eq!(st.step, 6);
 }
 

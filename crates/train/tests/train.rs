@@ -57,23 +57,9 @@ fn resume_continues_exactly() {
     let full = config(&root, &runs, "full", "");
     train::run(&full, &RunOptions::default()).unwrap();
     let split = config(&root, &runs, "split", "");
-    let st = train::run(
-        &split,
-        &RunOptions {
-            stop_after: Some(3),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let st = train::run(&split, &stop_after(3)).unwrap();
     assert_eq!(st.step, 3);
-    let st = train::run(
-        &split,
-        &RunOptions {
-            resume: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let st = train::run(&split, &resume()).unwrap();
     assert_eq!(st.step, 6);
     let a = train_lines(&full.run_dir());
     let b = train_lines(&split.run_dir());
@@ -130,14 +116,7 @@ fn nan_loss_stops_and_keeps_last_good_checkpoint() {
     let st = train::checkpoint::load_state(&latest).unwrap();
     assert_eq!(st.step, 3, "the checkpoint of iteration 3 is kept");
     // and training resumes from it
-    let st = train::run(
-        &cfg,
-        &RunOptions {
-            resume: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let st = train::run(&cfg, &resume()).unwrap();
     assert_eq!(st.step, 6);
     // an infinite learning rate poisons the weights: stopped by the guard, not written out
     let cfg = config(&root, &runs, "inf_lr", "");

@@ -32,3 +32,19 @@ pub fn train_lines(run_dir: &Path) -> Vec<serde_json::Value> {
         })
         .collect()
 }
+
+/// `--resume`.
+pub fn resume() -> train::RunOptions {
+    train::RunOptions {
+        resume: true,
+        ..Default::default()
+    }
+}
+
+/// `--stop-after n`.
+pub fn stop_after(n: u64) -> train::RunOptions {
+    train::RunOptions {
+        stop_after: Some(n),
+        ..Default::default()
+    }
+}
