@@ -11,7 +11,10 @@ mod bench_duet;
 mod bench_hamt;
 mod candidates;
 #[cfg(feature = "model")]
+mod data_check;
+#[cfg(feature = "model")]
 mod demo;
+mod encode;
 #[cfg(feature = "model")]
 mod eval;
 #[cfg(feature = "model")]
@@ -40,6 +43,11 @@ struct Cli {
 enum Command {
     /// Print the data root the tasks would use.
     DataDir,
+    /// What the data root holds and lacks for each config (`data check`).
+    #[cfg(feature = "model")]
+    Data(data_check::DataArgs),
+    /// Add instr_encodings (bert-base-uncased ids) to an R2R or PREVALENT file: its `_enc.json`.
+    Encode(encode::EncodeArgs),
     /// Write DUET's scanvp_candview_relangles.json (candidate views) from connectivity alone.
     Candidates(candidates::CandidatesArgs),
     /// Generate R2R-UNO block_edge_list.json and block_{1,2,3}_edge_list.json; print Table 1.
@@ -81,6 +89,9 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        #[cfg(feature = "model")]
+        Command::Data(args) => data_check::run(args),
+        Command::Encode(args) => encode::run(args),
         Command::Candidates(args) => candidates::run(args),
         Command::Uno(args) => uno::run(args),
         Command::Bench(args) => bench::run(args),

@@ -102,7 +102,11 @@ pub struct InstructionItem {
     pub instr_encoding: Vec<u32>,
 }
 
-fn validate_path(file: &Path, index: usize, p: &PathAnnotation) -> Result<(), AnnotationError> {
+pub(crate) fn validate_path(
+    file: &Path,
+    index: usize,
+    p: &PathAnnotation,
+) -> Result<(), AnnotationError> {
     let bad = |m: String| Err(item_err(file, index, Some(p.path_id), m));
     if p.scan.is_empty() {
         return bad("empty scan".into());

@@ -1,6 +1,7 @@
 //! ObVLN training (DUET fine-tuning on R2R + R2R-UNO): config, data, the training iteration,
 //! evaluation and checkpoints. The binary `train` is a thin CLI over [`run`].
 
+pub mod check;
 pub mod checkpoint;
 pub mod config;
 pub mod data;
