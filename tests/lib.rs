@@ -1,1 +1,3 @@
 //! Workspace-level integration tests live in `tests/*.rs` beside this file.
+
+pub mod fuzz;

@@ -27,6 +27,16 @@ pub enum FeatureError {
         found: Vec<usize>,
         expected: Vec<usize>,
     },
+    #[error(
+        "{file}: key {key:?}: view {view}, column {column} is {value} (features must be finite)"
+    )]
+    NonFinite {
+        file: String,
+        key: String,
+        view: usize,
+        column: usize,
+        value: f32,
+    },
     #[error("{file}: {problem}")]
     Invalid { file: String, problem: String },
     #[error(transparent)]

@@ -103,13 +103,136 @@ pub fn atomic_write_json<T: serde::Serialize>(
     })
 }
 
-/// Reads and parses a JSON file, naming the file in every error.
+/// Reads and parses a JSON file, naming the file in every error. An object that holds a key
+/// twice is an error naming the key and where it is ([`unique_keys`]): serde would keep the last
+/// value silently.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, IoError> {
     let bytes = fs::read(path).map_err(|e| IoError::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|source| IoError::Json {
+    parse_json(path, &bytes)
+}
+
+/// Parses JSON `bytes` read from `path` as [`read_json`] does.
+pub fn parse_json<T: serde::de::DeserializeOwned>(path: &Path, bytes: &[u8]) -> Result<T, IoError> {
+    let json_error = |source| IoError::Json {
         path: path.to_path_buf(),
         source,
-    })
+    };
+    unique_keys(bytes).map_err(json_error)?;
+    serde_json::from_slice(bytes).map_err(json_error)
+}
+
+/// Checks that no JSON object in `bytes` holds a key twice; the error names the key and its
+/// JSON pointer (e.g. `duplicate key "scan" at /12`), with serde_json's line and column.
+pub fn unique_keys(bytes: &[u8]) -> Result<(), serde_json::Error> {
+    use serde::de::DeserializeSeed;
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    json_keys::UniqueKeys { at: None }.deserialize(&mut de)?;
+    de.end()
+}
+
+mod json_keys {
+    use std::collections::HashSet;
+    use std::fmt;
+
+    use serde::de::{self, DeserializeSeed, MapAccess, SeqAccess, Visitor};
+
+    /// One step of the path from the root to the value being read (built into a pointer only
+    /// for an error).
+    pub(super) enum Step<'a> {
+        Index(usize),
+        Key(&'a str),
+    }
+
+    pub(super) struct Node<'a> {
+        parent: Option<&'a Node<'a>>,
+        step: Step<'a>,
+    }
+
+    fn pointer(mut at: Option<&Node<'_>>) -> String {
+        let mut steps = Vec::new();
+        while let Some(n) = at {
+            steps.push(match n.step {
+                Step::Index(i) => i.to_string(),
+                Step::Key(k) => k.replace('~', "~0").replace('/', "~1"),
+            });
+            at = n.parent;
+        }
+        steps.reverse();
+        if steps.is_empty() {
+            "the top level".into()
+        } else {
+            format!("/{}", steps.join("/"))
+        }
+    }
+
+    pub(super) struct UniqueKeys<'a> {
+        pub(super) at: Option<&'a Node<'a>>,
+    }
+
+    impl<'de> DeserializeSeed<'de> for UniqueKeys<'_> {
+        type Value = ();
+        fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            d.deserialize_any(self)
+        }
+    }
+
+    impl<'de> Visitor<'de> for UniqueKeys<'_> {
+        type Value = ();
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            f.write_str("any JSON value")
+        }
+        fn visit_bool<E>(self, _: bool) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_i64<E>(self, _: i64) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_u64<E>(self, _: u64) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_f64<E>(self, _: f64) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_str<E>(self, _: &str) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_unit<E>(self) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+            for i in 0.. {
+                let node = Node {
+                    parent: self.at,
+                    step: Step::Index(i),
+                };
+                if seq
+                    .next_element_seed(UniqueKeys { at: Some(&node) })?
+                    .is_none()
+                {
+                    break;
+                }
+            }
+            Ok(())
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
+            let mut seen = HashSet::new();
+            while let Some(key) = map.next_key::<String>()? {
+                if seen.contains(&key) {
+                    return Err(de::Error::custom(format!(
+                        "duplicate key {key:?} in the object at {}",
+                        pointer(self.at)
+                    )));
+                }
+                let node = Node {
+                    parent: self.at,
+                    step: Step::Key(&key),
+                };
+                map.next_value_seed(UniqueKeys { at: Some(&node) })?;
+                seen.insert(key);
+            }
+            Ok(())
+        }
+    }
 }
 
 /// The data root: `$VLN_DATA_DIR` if set, else `None`.
@@ -186,6 +309,31 @@ pub fn init_logging() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn duplicate_keys_are_errors_naming_key_and_place() {
+        let ok = br#"{"a": [{"x": 1, "y": {"x": 2}}], "b": {"a": 1}}"#;
+        assert!(unique_keys(ok).is_ok());
+        let top = unique_keys(br#"{"a": 1, "a": 2}"#).unwrap_err().to_string();
+        assert!(
+            top.contains(r#"duplicate key "a" in the object at the top level"#),
+            "{top}"
+        );
+        let nested = br#"{"R2R/val": [{"scan": "s"}, {"scan": "s", "path": [], "scan": "t"}]}"#;
+        let e = unique_keys(nested).unwrap_err().to_string();
+        assert!(
+            e.contains(r#"duplicate key "scan" in the object at /R2R~1val/1"#),
+            "{e}"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("dup.json");
+        fs::write(&p, r#"{"k": 1, "k": 1}"#).unwrap();
+        let e = read_json::<serde_json::Value>(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("dup.json") && e.contains(r#"duplicate key "k""#),
+            "{e}"
+        );
+    }
 
     #[test]
     fn atomic_write_replaces_file_and_leaves_no_temp() {

@@ -92,11 +92,12 @@ pub struct ConfigJson {
 
 impl ConfigJson {
     pub fn parse(text: &str) -> Result<Self, VlnBertError> {
-        let value: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| VlnBertError::Config {
-                key: "(json)".into(),
-                problem: e.to_string(),
-            })?;
+        let json_error = |e: serde_json::Error| VlnBertError::Config {
+            key: "(json)".into(),
+            problem: e.to_string(),
+        };
+        obvln_io::unique_keys(text.as_bytes()).map_err(json_error)?;
+        let value: serde_json::Value = serde_json::from_str(text).map_err(json_error)?;
         let serde_json::Value::Object(mut map) = value else {
             return Err(VlnBertError::Config {
                 key: "(json)".into(),

@@ -128,6 +128,8 @@ pub fn import_hdf5(
                 *d = *s as f32;
             }
         }
+        // NaN, ±inf and values beyond f32's range (which the cast made infinite)
+        super::safetensors_store::check_finite(&src.display().to_string(), key, dim, buf)?;
         pb.inc(1);
         Ok(())
     })?;
@@ -213,6 +215,41 @@ mod tests {
         let v = store.inpainted("S", "12", "a", "b").unwrap().unwrap();
         assert_eq!(v[6 * 3 + 2], val(0, 3, 2) as f32);
         assert!(store.inpainted("S", "12", "b", "a").unwrap().is_none());
+    }
+
+    #[test]
+    fn non_finite_and_out_of_f32_range_values_are_errors_naming_the_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("o.safetensors");
+        let opts = ImportOptions {
+            dim: 4,
+            progress: false,
+            ..Default::default()
+        };
+        for (bad, shown) in [(f64::NAN, "NaN"), (f64::INFINITY, "inf"), (1e300, "inf")] {
+            let src = dir.path().join("nan.hdf5");
+            let f = hdf5::File::create(&src).unwrap();
+            for (name, poisoned) in [("S_a", false), ("S_b", true)] {
+                let mut data = vec![0.5f64; 36 * 6];
+                if poisoned {
+                    data[7 * 6 + 2] = bad;
+                }
+                let arr = ndarray::Array2::from_shape_vec((36, 6), data).unwrap();
+                f.new_dataset_builder()
+                    .with_data(&arr)
+                    .create(name)
+                    .unwrap();
+            }
+            drop(f);
+            let e = import_hdf5(&src, &out, &opts).unwrap_err();
+            assert!(
+                matches!(&e, FeatureError::NonFinite { key, view: 7, column: 2, file, .. }
+                    if key == "S_b" && file.ends_with("nan.hdf5")),
+                "{e}"
+            );
+            assert!(e.to_string().contains(shown), "{e}");
+            assert!(!out.exists());
+        }
     }
 
     #[test]

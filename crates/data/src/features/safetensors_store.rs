@@ -163,26 +163,49 @@ impl SafetensorsFeatureStore {
         k
     }
 
-    /// The 36 × dim floats of `key`, or `None` when absent.
-    pub fn get(&self, key: &str) -> Option<ViewFeatures> {
+    /// The 36 × dim floats of `key`, or `None` when absent; a NaN or infinite value is an error
+    /// naming the key, view and column (checked when a key is first decoded).
+    pub fn get(&self, key: &str) -> Result<Option<ViewFeatures>, FeatureError> {
         if let Some(cache) = &self.cache
             && let Some(v) = cache.read().ok().and_then(|c| c.get(key).cloned())
         {
-            return Some(v);
+            return Ok(Some(v));
         }
-        let &(s, e) = self.index.get(key)?;
+        let Some(&(s, e)) = self.index.get(key) else {
+            return Ok(None);
+        };
         let bytes = &self.mmap[self.data_start + s..self.data_start + e];
         let v: ViewFeatures = bytes
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect::<Vec<_>>()
             .into();
+        check_finite(&self.file, key, self.dim, &v)?;
         if let Some(cache) = &self.cache
             && let Ok(mut c) = cache.write()
         {
             c.insert(key.to_string(), v.clone());
         }
-        Some(v)
+        Ok(Some(v))
+    }
+}
+
+/// A feature vector must be finite: NaN or ±inf is an error naming the file, key, view and column.
+pub(crate) fn check_finite(
+    file: &str,
+    key: &str,
+    dim: usize,
+    values: &[f32],
+) -> Result<(), FeatureError> {
+    match values.iter().position(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(FeatureError::NonFinite {
+            file: file.to_string(),
+            key: key.to_string(),
+            view: i / dim,
+            column: i % dim,
+            value: values[i],
+        }),
     }
 }
 
@@ -193,7 +216,7 @@ impl FeatureStore for SafetensorsFeatureStore {
 
     fn views(&self, scan: &str, viewpoint: &str) -> Result<ViewFeatures, FeatureError> {
         let key = view_key(scan, viewpoint);
-        self.get(&key).ok_or(FeatureError::MissingKey {
+        self.get(&key)?.ok_or(FeatureError::MissingKey {
             file: self.file.clone(),
             key,
         })
@@ -212,13 +235,13 @@ impl InpaintStore for SafetensorsFeatureStore {
         here: &str,
         other: &str,
     ) -> Result<Option<ViewFeatures>, FeatureError> {
-        Ok(self.get(&inpaint_key(scan, path_id, here, other)))
+        self.get(&inpaint_key(scan, path_id, here, other))
     }
 }
 
 /// Streams a feature file to `path` atomically: the header lists `keys` (in this order, each
-/// F32 `[36, dim]`), then `fill(i, key, buf)` writes the 36 × dim floats of key i into `buf`.
-/// On any error (including one returned by `fill`) no file is left behind.
+/// F32 `[36, dim]`), then `fill(i, key, buf)` writes the 36 × dim floats of key i into `buf`
+/// (all finite). On any error (including one returned by `fill`) no file is left behind.
 pub fn write_features_with<F>(
     path: &Path,
     dim: usize,
@@ -289,7 +312,9 @@ where
         let mut bytes = vec![0u8; size];
         for (i, key) in keys.iter().enumerate() {
             buf.fill(0.0);
-            if let Err(e) = fill(i, key, &mut buf) {
+            if let Err(e) =
+                fill(i, key, &mut buf).and_then(|()| check_finite(&name, key, dim, &buf))
+            {
                 fill_error = Some(e);
                 return Err(std::io::Error::other("feature source failed"));
             }

@@ -171,3 +171,41 @@ fn written_files_are_byte_deterministic() {
         );
     }
 }
+
+#[test]
+fn non_finite_features_are_rejected_naming_key_view_and_column() {
+    let dir = tempfile::tempdir().unwrap();
+    // The writer refuses them and leaves no file.
+    let path = dir.path().join("w.safetensors");
+    let mut bad = pano(0.0, 4);
+    bad[4 * 2 + 3] = f32::NAN;
+    let e = write_features(&path, 4, FeatureKind::Views, [("S_a", bad)]).unwrap_err();
+    assert!(
+        matches!(&e, FeatureError::NonFinite { key, view: 2, column: 3, .. } if key == "S_a"),
+        "{e}"
+    );
+    assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 0);
+    // A file written elsewhere: the key is rejected when it is read, the others still load.
+    let other = dir.path().join("other.safetensors");
+    let mut values = pano(1.0, 4);
+    values[4 * 35] = f32::NEG_INFINITY;
+    let infected: Vec<u8> = values.iter().flat_map(|x| x.to_le_bytes()).collect();
+    let clean: Vec<u8> = pano(2.0, 4).iter().flat_map(|x| x.to_le_bytes()).collect();
+    let dtype = safetensors::Dtype::F32;
+    let a = safetensors::tensor::TensorView::new(dtype, vec![36, 4], &infected).unwrap();
+    let b = safetensors::tensor::TensorView::new(dtype, vec![36, 4], &clean).unwrap();
+    safetensors::serialize_to_file([("S_a", a), ("S_b", b)], None, &other).unwrap();
+    let store = SafetensorsFeatureStore::open(&other).unwrap();
+    let e = store.views("S", "a").unwrap_err();
+    assert!(
+        matches!(&e, FeatureError::NonFinite { key, view: 35, column: 0, value, .. }
+            if key == "S_a" && *value == f32::NEG_INFINITY),
+        "{e}"
+    );
+    let text = e.to_string();
+    assert!(
+        text.contains("other.safetensors") && text.contains("\"S_a\""),
+        "{text}"
+    );
+    assert_eq!(&*store.views("S", "b").unwrap(), &pano(2.0, 4)[..]);
+}
