@@ -199,11 +199,12 @@ pub fn run_demo_one(a: DemoRunArgs) -> Result<()> {
     let dir = cfg.run_dir();
     crate::eval::run(EvalArgs {
         run: vec![dir.clone()],
-        checkpoint: None,
+        checkpoint: Vec::new(),
         config: None,
         splits: vec!["val_seen".into(), "val_unseen".into()],
         json: Some(dir.join("eval.json")),
         plots: Some(dir.clone()),
+        submit: None,
         device: a.device,
         max_episodes: 0,
         random_walk: false,

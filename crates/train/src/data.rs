@@ -1,7 +1,7 @@
 //! Everything a run reads from the data root: scans, features, instructions, R2R-UNO block sets,
 //! and the episodes built from them (`construct_instrs`, `DynamicBatch`, `AugBatch`).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -38,6 +38,20 @@ pub struct Data {
     pub aug: Vec<TrainItem>,
     /// split → set (`r2r`, `block1`, …) → episodes.
     pub eval: BTreeMap<String, BTreeMap<EvalSet, Vec<Episode>>>,
+    /// The evaluation splits without ground truth (R2R test: every path holds only its start):
+    /// their episodes are rolled out for a submission, never scored.
+    pub without_ground_truth: BTreeSet<String>,
+}
+
+/// The suffix of the unobstructed evaluation copy of an instruction (`"{path_id}_{k}_0_0"`),
+/// beside the R2R-UNO copies `"{path_id}_{k}_{x}_{j}"`.
+pub const R2R_COPY_SUFFIX: &str = "_0_0";
+
+/// Whether a split's instructions carry no ground truth: every path is its start alone (the
+/// R2R test split; DUET's env keeps no `gt_trajs` for such paths,
+/// https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/env.py `_get_gt_trajs`).
+pub fn lacks_ground_truth(items: &[InstructionItem]) -> bool {
+    !items.is_empty() && items.iter().all(|it| it.path.len() == 1)
 }
 
 /// What a data root lacks (for a clear error before anything is loaded).
@@ -197,13 +211,23 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
     let aug = pools(aug_items, &blocks, &[]);
 
     let mut eval = BTreeMap::new();
+    let mut without_ground_truth = BTreeSet::new();
     for s in &cfg.data.eval_splits {
         let items = per_split.get(s).cloned().unwrap_or_default();
+        let labelled = !lacks_ground_truth(&items);
+        if !labelled {
+            tracing::info!(
+                split = %s,
+                instructions = items.len(),
+                "no ground truth (paths hold only the start): predictions only, no metrics"
+            );
+            without_ground_truth.insert(s.clone());
+        }
         let mut sets = BTreeMap::new();
         let r2r: Vec<Episode> = items
             .iter()
-            .filter(|it| it.path.len() > 1)
-            .map(|it| r2r_episode(it, format!("{}_0_0", it.instr_id)))
+            .filter(|it| !labelled || it.path.len() > 1)
+            .map(|it| r2r_episode(it, format!("{}{R2R_COPY_SUFFIX}", it.instr_id)))
             .collect();
         sets.insert(
             EvalSet::R2r,
@@ -242,6 +266,7 @@ pub fn load(cfg: &Config, with_train: bool) -> Result<Data> {
         train,
         aug,
         eval,
+        without_ground_truth,
     })
 }
 

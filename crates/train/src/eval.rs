@@ -176,15 +176,80 @@ impl From<Aggregate> for SetMetrics {
     }
 }
 
-/// Per-episode metrics of a list of episodes (greedy, no dropout), in batches of `batch`.
-pub fn run_episodes(
+/// One step of a trajectory as the R2R leaderboard takes it: `[viewpoint, heading, elevation]`
+/// (radians), serialised as that JSON array.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryStep(pub String, pub f64, pub f64);
+
+/// One entry of a submission file:
+/// `{"instr_id": …, "trajectory": [[vp, heading, elevation], …]}` (`get_results` of
+/// https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/r2r/agent_base.py, whose
+/// trajectory records `(viewpointId, heading, elevation)` per step in `agent_cmt.py`; DUET's
+/// `agent_base.py` at 93e8b23 writes the same key with the walked segments of viewpoints only).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Prediction {
+    pub instr_id: String,
+    pub trajectory: Vec<TrajectoryStep>,
+}
+
+/// The predictions of every evaluated split and set, in episode order.
+pub type Predictions = BTreeMap<ResultKey, Vec<Prediction>>;
+
+/// Metrics (splits with ground truth only) and the predicted trajectories (every split).
+#[derive(Debug, Clone, Default)]
+pub struct Evaluation {
+    pub results: Results,
+    pub predictions: Predictions,
+}
+
+/// One evaluated episode: its id, the trajectory with the agent's angles, and its metrics
+/// (`None` without ground truth).
+#[derive(Debug, Clone)]
+pub struct EpisodeOutcome {
+    pub instr_id: String,
+    pub trajectory: Vec<TrajectoryStep>,
+    pub metrics: Option<EpisodeMetrics>,
+}
+
+/// The trajectory of item `i` of `env` with the heading and elevation the agent faces at each
+/// node: the start faces the snapped annotation heading at elevation 0 (as `reset` places it);
+/// every later node the view in which its predecessor sees it, which is where DUET's
+/// `make_equiv_action` re-places the agent after a move
+/// (https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/agent.py:
+/// `heading = (viewidx % 12) * 30°`, `elevation = (viewidx // 12 - 1) * 30°`) and what HAMT's
+/// simulator state holds after turning towards a candidate and stepping to it. Nodes passed
+/// through on a multi-hop move get the same rule; a repeated node keeps the previous angles.
+pub fn trajectory_steps(env: &NavEnv, i: usize) -> Result<Vec<TrajectoryStep>> {
+    let ep = env.episode(i)?;
+    let nodes = env.trajectory(i)?;
+    let mut view = obvln_env::start_view_index(ep.heading);
+    let mut out = Vec::with_capacity(nodes.len());
+    for (j, vp) in nodes.iter().enumerate() {
+        if j > 0
+            && let Some(v) = env.candidate_view(&ep.scan, &nodes[j - 1], vp)?
+        {
+            view = v;
+        }
+        out.push(TrajectoryStep(
+            vp.clone(),
+            obvln_env::view_heading(view),
+            obvln_env::view_elevation(view),
+        ));
+    }
+    Ok(out)
+}
+
+/// Greedy rollouts (no dropout) of a list of episodes in batches of `train.batch_size`: the
+/// trajectories, and the metrics when `with_metrics` (episodes with ground truth).
+pub fn run_outcomes(
     model: &Navigator,
     data: &Data,
     cfg: &Config,
     device: &Device,
     episodes: &[obvln_env::Episode],
+    with_metrics: bool,
     progress: bool,
-) -> Result<Vec<(String, EpisodeMetrics)>> {
+) -> Result<Vec<EpisodeOutcome>> {
     let mut env = NavEnv::new(
         data.world.clone(),
         data.features.clone(),
@@ -212,19 +277,46 @@ pub fn run_episodes(
         )?;
         for (i, segs) in r.paths.iter().enumerate() {
             let ep = &chunk[i];
-            let d = |a: &String, b: &String| env.distance(i, a, b).unwrap_or(f64::INFINITY);
-            let m = episode_metrics_segments(segs, &ep.gt_path, &d).map_err(|source| {
-                TrainError::Metrics {
-                    what: format!("episode {}", ep.instr_id),
-                    source,
-                }
-            })?;
-            out.push((ep.instr_id.clone(), m));
+            let metrics = if with_metrics {
+                let d = |a: &String, b: &String| env.distance(i, a, b).unwrap_or(f64::INFINITY);
+                Some(
+                    episode_metrics_segments(segs, &ep.gt_path, &d).map_err(|source| {
+                        TrainError::Metrics {
+                            what: format!("episode {}", ep.instr_id),
+                            source,
+                        }
+                    })?,
+                )
+            } else {
+                None
+            };
+            out.push(EpisodeOutcome {
+                instr_id: ep.instr_id.clone(),
+                trajectory: trajectory_steps(&env, i)?,
+                metrics,
+            });
         }
         pb.inc(chunk.len() as u64);
     }
     pb.finish_and_clear();
     Ok(out)
+}
+
+/// Per-episode metrics of a list of episodes (greedy, no dropout), in batches of `batch`.
+pub fn run_episodes(
+    model: &Navigator,
+    data: &Data,
+    cfg: &Config,
+    device: &Device,
+    episodes: &[obvln_env::Episode],
+    progress: bool,
+) -> Result<Vec<(String, EpisodeMetrics)>> {
+    Ok(
+        run_outcomes(model, data, cfg, device, episodes, true, progress)?
+            .into_iter()
+            .filter_map(|o| o.metrics.map(|m| (o.instr_id, m)))
+            .collect(),
+    )
 }
 
 /// The random-walk baseline of one list of episodes: from the start, as many uniformly random
@@ -277,6 +369,9 @@ fn per_set_metrics(
 ) -> Result<Results> {
     let mut res = BTreeMap::new();
     for (split, sets) in &data.eval {
+        if data.without_ground_truth.contains(split) {
+            continue;
+        }
         for (set, eps) in sets {
             if eps.is_empty() {
                 continue;
@@ -304,7 +399,8 @@ pub fn evaluate_random_walk(data: &Data, cfg: &Config, seed: u64) -> Result<Resu
     })
 }
 
-/// Metrics per split and set (`val_unseen/r2r`, `val_unseen/block1`, …).
+/// Metrics per split and set (`val_unseen/r2r`, `val_unseen/block1`, …) of the splits with
+/// ground truth.
 pub fn evaluate(
     model: &Navigator,
     data: &Data,
@@ -318,6 +414,69 @@ pub fn evaluate(
             .map(|(_, m)| m)
             .collect())
     })
+}
+
+/// [`evaluate`] plus the predicted trajectory of every episode of every split, those without
+/// ground truth (R2R test) included: their sets get predictions and no metrics. Each episode
+/// is rolled out once.
+pub fn evaluate_with_predictions(
+    model: &Navigator,
+    data: &Data,
+    cfg: &Config,
+    device: &Device,
+    progress: bool,
+) -> Result<Evaluation> {
+    let mut out = Evaluation::default();
+    for (split, sets) in &data.eval {
+        let labelled = !data.without_ground_truth.contains(split);
+        for (set, eps) in sets {
+            if eps.is_empty() {
+                continue;
+            }
+            let key = ResultKey::new(split.clone(), *set);
+            let outcomes = run_outcomes(model, data, cfg, device, eps, labelled, progress)?;
+            if labelled {
+                let agg =
+                    Aggregate::from_episodes(outcomes.iter().filter_map(|o| o.metrics.as_ref()))
+                        .map_err(|source| TrainError::Metrics {
+                            what: key.to_string(),
+                            source,
+                        })?;
+                out.results.insert(key.clone(), SetMetrics::from(agg));
+            }
+            let preds = outcomes
+                .into_iter()
+                .map(|o| Prediction {
+                    instr_id: submission_id(*set, &o.instr_id),
+                    trajectory: o.trajectory,
+                })
+                .collect();
+            out.predictions.insert(key, preds);
+        }
+    }
+    Ok(out)
+}
+
+/// The `instr_id` a submission uses: R2R's `"{path_id}_{k}"` for the unobstructed set (our
+/// episodes carry the `_0_0` copy suffix there, [`crate::data::R2R_COPY_SUFFIX`]); R2R-UNO
+/// copies keep their `"{path_id}_{k}_{x}_{j}"`.
+pub fn submission_id(set: EvalSet, episode_id: &str) -> String {
+    match set {
+        EvalSet::R2r => episode_id
+            .strip_suffix(crate::data::R2R_COPY_SUFFIX)
+            .unwrap_or(episode_id)
+            .to_string(),
+        EvalSet::Block(_) => episode_id.to_string(),
+    }
+}
+
+/// The file name of the submission of one split and set: `submit_<split>.json` for R2R (the
+/// name DUET's `main_nav.py --submit` writes), `submit_<split>_block<x>.json` for Block-x.
+pub fn submission_file_name(key: &ResultKey) -> String {
+    match key.set {
+        EvalSet::R2r => format!("submit_{}.json", key.split),
+        EvalSet::Block(x) => format!("submit_{}_block{x}.json", key.split),
+    }
 }
 
 /// The paper's Table 2 layout: one row per split, TL NE SR SPL for Block-1..3 then R2R.
