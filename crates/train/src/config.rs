@@ -73,6 +73,18 @@ pub struct Config {
     pub optim: OptimConfig,
     #[serde(default = "default_sampling")]
     pub sampling: Strategy,
+    #[serde(default)]
+    pub log: LogSection,
+}
+
+/// What a run writes besides `metrics.jsonl` (`[log]`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LogSection {
+    /// Also write the scalars of `metrics.jsonl` as TensorBoard event files under
+    /// `<run>/tensorboard/` ([`crate::tensorboard`]).
+    #[serde(default)]
+    pub tensorboard: bool,
 }
 
 fn default_runs_dir() -> PathBuf {

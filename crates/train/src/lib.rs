@@ -12,6 +12,7 @@ pub mod lock;
 pub mod navigator;
 pub mod params;
 pub mod sampling;
+pub mod tensorboard;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -495,6 +496,44 @@ fn log_metrics(path: &Path, value: &serde_json::Value) -> Result<()> {
     Ok(())
 }
 
+/// Where a run's metric lines go: `metrics.jsonl`, and with `[log] tensorboard = true` the
+/// same scalars as TensorBoard events ([`tensorboard`]).
+struct MetricsLog {
+    path: PathBuf,
+    tensorboard: Option<tensorboard::EventWriter>,
+}
+
+impl MetricsLog {
+    /// Opens the log of a run whose `metrics.jsonl` holds the lines to keep (after a resume's
+    /// truncation); the event file starts from those lines.
+    fn open(cfg: &Config, paths: &RunPaths) -> Result<Self> {
+        let tensorboard = if cfg.log.tensorboard {
+            let kept: Vec<serde_json::Value> = std::fs::read_to_string(&paths.metrics)
+                .unwrap_or_default()
+                .lines()
+                .filter_map(|l| serde_json::from_str(l).ok())
+                .collect();
+            let w = tensorboard::EventWriter::create(&paths.dir.join(tensorboard::DIR), &kept)?;
+            tracing::info!("TensorBoard events: {}", w.path().display());
+            Some(w)
+        } else {
+            None
+        };
+        Ok(Self {
+            path: paths.metrics.clone(),
+            tensorboard,
+        })
+    }
+
+    fn log(&mut self, value: &serde_json::Value) -> Result<()> {
+        log_metrics(&self.path, value)?;
+        if let Some(w) = &mut self.tensorboard {
+            w.write_line(value)?;
+        }
+        Ok(())
+    }
+}
+
 /// Drops metric lines of iterations after `step` (a resumed run rewrites them identically).
 fn truncate_metrics(path: &Path, step: u64) -> Result<()> {
     let Ok(text) = std::fs::read_to_string(path) else {
@@ -621,7 +660,12 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
 
 /// Evaluates, logs, updates `latest` and the best checkpoints (SPL per split and set, and the
 /// average SPL over the val_unseen sets, the paper's criterion).
-fn eval_and_checkpoint(tr: &mut Trainer, paths: &RunPaths, config_toml: &str) -> Result<()> {
+fn eval_and_checkpoint(
+    tr: &mut Trainer,
+    paths: &RunPaths,
+    log: &mut MetricsLog,
+    config_toml: &str,
+) -> Result<()> {
     let t0 = Instant::now();
     let valid = tr.model.valid();
     let dev = tr.device.clone().inner();
@@ -641,8 +685,7 @@ fn eval_and_checkpoint(tr: &mut Trainer, paths: &RunPaths, config_toml: &str) ->
             unseen.iter().sum::<f64>() / unseen.len() as f64,
         ));
     }
-    log_metrics(
-        &paths.metrics,
+    log.log(
         &json!({"iter": tr.state.step, "eval": results, "eval_seconds": t0.elapsed().as_secs_f64(),
                 "rss_mib": obvln_io::resident_memory_mib()}),
     )?;
@@ -683,8 +726,9 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
         source: std::io::Error::other(format!("serialising the config: {e}")),
     })?;
     obvln_io::atomic_write_bytes(&config_file, config_toml.as_bytes())?;
+    let mut log = MetricsLog::open(cfg, &paths)?;
     if tr.state.step == 0 && cfg.train.eval_first {
-        eval_and_checkpoint(&mut tr, &paths, &config_toml)?;
+        eval_and_checkpoint(&mut tr, &paths, &mut log, &config_toml)?;
     }
     let total = cfg.train.iterations;
     let end = opts
@@ -710,8 +754,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
         pb.inc(1);
         let step = tr.state.step;
         if step % cfg.train.log_every == 0 || step == end {
-            log_metrics(
-                &paths.metrics,
+            log.log(
                 &json!({"iter": step, "loss": loss_sum / n_loss as f64, "alpha": s.alpha, "grad_norm": s.grad_norm,
                         "entropy": s.entropy, "seconds": t0.elapsed().as_secs_f64(),
                         "iter_seconds": since_log.elapsed().as_secs_f64() / n_loss.max(1) as f64}),
@@ -728,7 +771,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
         }
         let stop = interrupt::requested();
         if step % cfg.train.eval_interval == 0 || step == total {
-            pb.suspend(|| eval_and_checkpoint(&mut tr, &paths, &config_toml))?;
+            pb.suspend(|| eval_and_checkpoint(&mut tr, &paths, &mut log, &config_toml))?;
         } else if step == end || stop {
             tr.save_checkpoint(&paths.latest, true, &config_toml)?;
         }
