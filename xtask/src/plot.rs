@@ -24,6 +24,41 @@ fn register_font() {
     });
 }
 
+/// A tick label without the float formatter's trailing `.0`: whole numbers as integers
+/// (`100`, not `100.0`, which the monospace font spaces out as "100. 0"), others with at most
+/// three decimals, trailing zeros dropped (`0.25`, `1.5`).
+pub fn tick_label(v: &f64) -> String {
+    let r = v.round();
+    if (v - r).abs() < 1e-9 * v.abs().max(1.0) {
+        return format!("{}", r as i64);
+    }
+    let s = format!("{v:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" {
+        "0".to_string()
+    } else {
+        s.to_string()
+    }
+}
+
+/// Exponential moving average with TensorBoard's debiasing (`smoothing` = weight of the past,
+/// 0 = the raw curve): `m_t = w·m_{t−1} + (1 − w)·x_t`, shown as `m_t / (1 − w^t)`.
+pub fn ema(points: &[(f64, f64)], smoothing: f64) -> Vec<(f64, f64)> {
+    let mut m = 0.0;
+    let mut debias = 1.0;
+    points
+        .iter()
+        .map(|&(x, y)| {
+            m = smoothing * m + (1.0 - smoothing) * y;
+            debias *= smoothing;
+            (x, if debias < 1.0 { m / (1.0 - debias) } else { y })
+        })
+        .collect()
+}
+
+/// The smoothing of the loss curve in [`training_curves`].
+const LOSS_SMOOTHING: f64 = 0.8;
+
 fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
     move |e| anyhow::anyhow!("{}: {e}", path.display())
 }
@@ -31,6 +66,26 @@ fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
 /// SR (val_unseen, else the first split) against the number of blocked edges 0..3, one line per
 /// run (the paper's zero-shot figure). x: 0 = R2R, 1..3 = Block-x; y: 0..100 %.
 pub fn sr_vs_blocks(path: &Path, rows: &[(String, Results)]) -> Result<()> {
+    atomic_png(path, |tmp| draw_sr_vs_blocks(tmp, rows))
+}
+
+/// Draws into a temporary `.png` beside `path`, then renames it there: a reader never sees a
+/// half-written plot.
+fn atomic_png(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp.png", std::process::id()));
+    let res = draw(&tmp)
+        .and_then(|()| std::fs::rename(&tmp, path).with_context(|| format!("{}", path.display())));
+    if res.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    res
+}
+
+fn draw_sr_vs_blocks(path: &Path, rows: &[(String, Results)]) -> Result<()> {
     register_font();
     let root = BitMapBackend::new(path, (720, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(err(path))?;
@@ -48,11 +103,13 @@ pub fn sr_vs_blocks(path: &Path, rows: &[(String, Results)]) -> Result<()> {
     chart
         .configure_mesh()
         .x_labels(4)
+        // the number of blocked edges (the monospace font spaces out "Block-1" as "Block- 1")
         .x_label_formatter(&|x| match x.round() as i64 {
-            0 => "R2R".into(),
-            k @ 1..=3 => format!("Block-{k}"),
+            0 => "0 (R2R)".into(),
+            k @ 1..=3 => k.to_string(),
             _ => String::new(),
         })
+        .y_label_formatter(&tick_label)
         .x_desc("blocked edges per episode")
         .y_desc("SR (%)")
         .label_style((FONT, 15))
@@ -97,9 +154,14 @@ pub fn sr_vs_blocks(path: &Path, rows: &[(String, Results)]) -> Result<()> {
     Ok(())
 }
 
-/// Training curves from `metrics.jsonl`: top panel the training loss per logged iteration,
-/// bottom panel the eval SR of every `split/set` (0..100 %), x = iteration.
+/// Training curves from `metrics.jsonl`: top panel the training loss per logged iteration
+/// (faint) and its [`ema`] (solid), bottom panel the eval SR of every `split/set` (0..100 %),
+/// a marker at each evaluation; x = iteration.
 pub fn training_curves(path: &Path, metrics: &Path) -> Result<()> {
+    atomic_png(path, |tmp| draw_training_curves(tmp, metrics))
+}
+
+fn draw_training_curves(path: &Path, metrics: &Path) -> Result<()> {
     register_font();
     let text =
         std::fs::read_to_string(metrics).with_context(|| format!("{}", metrics.display()))?;
@@ -145,12 +207,28 @@ pub fn training_curves(path: &Path, metrics: &Path) -> Result<()> {
         .build_cartesian_2d(0f64..max_it, 0f64..max_loss * 1.05)
         .map_err(err(path))?;
     c1.configure_mesh()
+        .x_label_formatter(&tick_label)
+        .y_label_formatter(&tick_label)
         .x_desc("iteration")
         .y_desc("loss")
         .label_style((FONT, 14))
         .draw()
         .map_err(err(path))?;
-    c1.draw_series(LineSeries::new(loss, BLACK.stroke_width(2)))
+    let smoothed = ema(&loss, LOSS_SMOOTHING);
+    c1.draw_series(LineSeries::new(loss, BLACK.mix(0.25).stroke_width(1)))
+        .map_err(err(path))?
+        .label("raw")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.25)));
+    c1.draw_series(LineSeries::new(smoothed, BLACK.stroke_width(2)))
+        .map_err(err(path))?
+        .label("smoothed (EMA)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+    c1.configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font((FONT, 13))
+        .draw()
         .map_err(err(path))?;
     let mut c2 = ChartBuilder::on(&bottom)
         .margin(20)
@@ -160,6 +238,8 @@ pub fn training_curves(path: &Path, metrics: &Path) -> Result<()> {
         .build_cartesian_2d(0f64..max_it, 0f64..100f64)
         .map_err(err(path))?;
     c2.configure_mesh()
+        .x_label_formatter(&tick_label)
+        .y_label_formatter(&tick_label)
         .x_desc("iteration")
         .y_desc("SR (%)")
         .label_style((FONT, 14))
@@ -168,13 +248,20 @@ pub fn training_curves(path: &Path, metrics: &Path) -> Result<()> {
     let has_sr = !sr.is_empty();
     for (i, (label, pts)) in sr.into_iter().enumerate() {
         let c = COLORS[i % COLORS.len()];
-        c2.draw_series(LineSeries::new(pts, c.stroke_width(2)))
+        c2.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
             .map_err(err(path))?
             .label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+            .legend(move |(x, y)| {
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (20, 0)], c.stroke_width(2))
+                    + Circle::new((10, 0), 4, c.filled())
+            });
+        c2.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+            .map_err(err(path))?;
     }
     if has_sr {
         c2.configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .label_font((FONT, 13))
@@ -192,6 +279,39 @@ mod tests {
     #[test]
     fn shipped_font_is_valid() {
         assert!(plotters::style::register_font("test-font", FontStyle::Normal, FONT_BYTES).is_ok());
+    }
+
+    #[test]
+    fn tick_labels_have_no_trailing_zero() {
+        let cases = [
+            (100.0, "100"),
+            (0.0, "0"),
+            (-0.0, "0"),
+            (20.0, "20"),
+            (2.5, "2.5"),
+            (0.25, "0.25"),
+            (0.1 + 0.2, "0.3"),
+            (1.0 / 3.0, "0.333"),
+            (-1.5, "-1.5"),
+            (1e-12, "0"),
+        ];
+        for (v, want) in cases {
+            assert_eq!(tick_label(&v), want, "{v}");
+        }
+    }
+
+    #[test]
+    fn ema_is_debiased() {
+        // w = 0.5: m1 = 0.5·4 = 2 → 2/(1−0.5) = 4; m2 = 0.5·2 + 0.5·2 = 2 → 2/(1−0.25) = 8/3;
+        // m3 = 0.5·2 + 0.5·8 = 5 → 5/(1−0.125) = 40/7
+        let pts = [(1.0, 4.0), (2.0, 2.0), (3.0, 8.0)];
+        let s = ema(&pts, 0.5);
+        let want = [4.0, 8.0 / 3.0, 40.0 / 7.0];
+        for ((x, y), (p, w)) in s.iter().zip(pts.iter().zip(want)) {
+            assert_eq!(*x, p.0);
+            assert!((y - w).abs() < 1e-12, "{y} vs {w}");
+        }
+        assert_eq!(ema(&pts, 0.0), pts.to_vec());
     }
 
     #[test]
