@@ -1,6 +1,6 @@
 //! Fuzzed loaders of the training side: TOML configs, a checkpoint's `state.json`,
 //! `model_config.json` and `model.safetensors`, and the official DUET / HAMT `.pt` checkpoints
-//! (the committed torch fixtures). Same contract as `tests/fuzz_loaders.rs`: accepted, or an error
+//! (the committed torch fixtures); the loaders' errors are compared by their message. Same contract as `tests/fuzz_loaders.rs`: accepted, or an error
 //! naming the file; never a panic, never a new file. `OBVLN_FUZZ_CASES` sets the cases per loader.
 
 mod common;
@@ -76,6 +76,13 @@ log_every = 1
     (cfg.run_dir().join("checkpoints").join("latest"), cfg)
 }
 
+/// `model_config.json` as eval and export read it: parsed and validated.
+fn read_model_config(p: &Path) -> Result<NavigatorConfig, String> {
+    let c = NavigatorConfig::from_json_file(p, false).map_err(|e| e.to_string())?;
+    c.validate().map_err(|e| e.to_string())?;
+    Ok(c)
+}
+
 /// Copies checkpoint `src` to `dst` (the fuzzed file is overwritten there).
 fn copy_dir(src: &Path, dst: &Path) {
     fs::create_dir_all(dst).unwrap();
@@ -99,7 +106,7 @@ fn checkpoint_state_model_config_and_weights() {
         checkpoint::STATE_FILE,
         Format::Json,
         &[base],
-        |p: &Path| checkpoint::load_state(p.parent().unwrap()),
+        |p: &Path| checkpoint::load_state(p.parent().unwrap()).map_err(|e| e.to_string()),
     );
     assert!(o.rejected > 0, "{o:?}");
 
@@ -112,7 +119,7 @@ fn checkpoint_state_model_config_and_weights() {
         checkpoint::MODEL_CONFIG_FILE,
         Format::Json,
         &[base],
-        |p: &Path| NavigatorConfig::from_json_file(p, false).and_then(|c| c.validate().map(|()| c)),
+        read_model_config,
     );
     assert!(o.rejected > 0, "{o:?}");
 
@@ -130,7 +137,7 @@ fn checkpoint_state_model_config_and_weights() {
         checkpoint::MODEL_FILE,
         Format::Safetensors,
         &[base],
-        |p: &Path| checkpoint::load_weights(p, &mut model, true),
+        |p: &Path| checkpoint::load_weights(p, &mut model, true).map_err(|e| e.to_string()),
     );
     assert!(o.rejected > 0, "{o:?}");
 }
@@ -178,7 +185,7 @@ fn official_torch_checkpoints() {
             "official.pt",
             Format::Binary,
             &bases,
-            |p: &Path| model.load_official(p, true),
+            |p: &Path| model.load_official(p, true).map_err(|e| e.to_string()),
         );
         assert!(o.rejected > 0, "{label}: {o:?}");
     }

@@ -69,7 +69,7 @@ fn fill_edges(img: &mut Gray, mut edges: Vec<PolyEdge>, value: u8) {
         return;
     }
     // CmpEdges: by y0, then x, then dx
-    edges.sort_by(|a, b| (a.y0, a.x, a.dx).cmp(&(b.y0, b.x, b.dx)));
+    edges.sort_by_key(|e| (e.y0, e.x, e.dx));
     let y_max = y_max.min(height);
     let mut next = 0usize;
     let mut active: Vec<PolyEdge> = Vec::new();

@@ -49,7 +49,7 @@ fn real_block_edges_give_the_reference_histogram_of_target_views() {
             let t = target_view(layout, a, b).expect("a path edge is a navigable neighbour");
             entries += 1;
             rows[t.point_id / 12] += 1;
-            if t.point_id % 12 == 0 {
+            if t.point_id.is_multiple_of(12) {
                 *col0.entry(t.point_id).or_default() += 1;
             }
             u_range = (u_range.0.min(t.pos[0]), u_range.1.max(t.pos[0]));

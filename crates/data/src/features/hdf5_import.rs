@@ -43,8 +43,28 @@ pub struct ImportReport {
 }
 
 /// Converts the HDF5 file `src` to a safetensors feature file `out` (written atomically; nothing is
-/// left behind on error). Every top-level dataset must be (36, ≥ dim).
+/// left behind on error). Every top-level dataset must be (36, ≥ dim), every value finite.
+///
+/// On unix the HDF5 library runs in a forked child process: libhdf5 1.10 can crash (a NULL
+/// `memcpy`, found by the loader fuzzing) on a damaged file, and a crash must become an error
+/// naming the file instead of taking the caller down.
 pub fn import_hdf5(
+    src: &Path,
+    out: &Path,
+    opts: &ImportOptions,
+) -> Result<ImportReport, FeatureError> {
+    #[cfg(unix)]
+    {
+        isolated::import(src, out, opts)
+    }
+    #[cfg(not(unix))]
+    {
+        import_in_process(src, out, opts)
+    }
+}
+
+/// [`import_hdf5`] in this process.
+pub fn import_in_process(
     src: &Path,
     out: &Path,
     opts: &ImportOptions,
@@ -142,6 +162,216 @@ pub fn import_hdf5(
     })
 }
 
+#[cfg(unix)]
+mod isolated {
+    use std::fs::File;
+    use std::io::{Read, Write};
+    use std::os::fd::FromRawFd;
+    use std::path::Path;
+
+    use serde::{Deserialize, Serialize};
+
+    use super::{ImportOptions, ImportReport, import_in_process};
+    use crate::features::FeatureError;
+
+    /// What the child sends back through the pipe.
+    #[derive(Serialize, Deserialize)]
+    enum Wire {
+        Ok {
+            keys: usize,
+            source_widths: Vec<usize>,
+            dim: usize,
+        },
+        MissingKey {
+            file: String,
+            key: String,
+        },
+        BadShape {
+            file: String,
+            key: String,
+            found: Vec<usize>,
+            expected: Vec<usize>,
+        },
+        NonFinite {
+            file: String,
+            key: String,
+            view: usize,
+            column: usize,
+            /// `f32::to_bits` (JSON has no NaN)
+            value_bits: u32,
+        },
+        Invalid {
+            file: String,
+            problem: String,
+        },
+    }
+
+    impl From<Result<ImportReport, FeatureError>> for Wire {
+        fn from(r: Result<ImportReport, FeatureError>) -> Self {
+            match r {
+                Ok(rep) => Wire::Ok {
+                    keys: rep.keys,
+                    source_widths: rep.source_widths.into_iter().collect(),
+                    dim: rep.dim,
+                },
+                Err(FeatureError::MissingKey { file, key }) => Wire::MissingKey { file, key },
+                Err(FeatureError::BadShape {
+                    file,
+                    key,
+                    found,
+                    expected,
+                }) => Wire::BadShape {
+                    file,
+                    key,
+                    found,
+                    expected,
+                },
+                Err(FeatureError::NonFinite {
+                    file,
+                    key,
+                    view,
+                    column,
+                    value,
+                }) => Wire::NonFinite {
+                    file,
+                    key,
+                    view,
+                    column,
+                    value_bits: value.to_bits(),
+                },
+                Err(FeatureError::Invalid { file, problem }) => Wire::Invalid { file, problem },
+                Err(e @ FeatureError::Io(_)) => Wire::Invalid {
+                    file: String::new(),
+                    problem: e.to_string(),
+                },
+            }
+        }
+    }
+
+    impl From<Wire> for Result<ImportReport, FeatureError> {
+        fn from(w: Wire) -> Self {
+            match w {
+                Wire::Ok {
+                    keys,
+                    source_widths,
+                    dim,
+                } => Ok(ImportReport {
+                    keys,
+                    source_widths: source_widths.into_iter().collect(),
+                    dim,
+                }),
+                Wire::MissingKey { file, key } => Err(FeatureError::MissingKey { file, key }),
+                Wire::BadShape {
+                    file,
+                    key,
+                    found,
+                    expected,
+                } => Err(FeatureError::BadShape {
+                    file,
+                    key,
+                    found,
+                    expected,
+                }),
+                Wire::NonFinite {
+                    file,
+                    key,
+                    view,
+                    column,
+                    value_bits,
+                } => Err(FeatureError::NonFinite {
+                    file,
+                    key,
+                    view,
+                    column,
+                    value: f32::from_bits(value_bits),
+                }),
+                Wire::Invalid { file, problem } => Err(FeatureError::Invalid { file, problem }),
+            }
+        }
+    }
+
+    pub(super) fn import(
+        src: &Path,
+        out: &Path,
+        opts: &ImportOptions,
+    ) -> Result<ImportReport, FeatureError> {
+        let file = src.display().to_string();
+        let os_error = |what: &str| FeatureError::Invalid {
+            file: file.clone(),
+            problem: format!("{what}: {}", std::io::Error::last_os_error()),
+        };
+        let mut fds = [0i32; 2];
+        // SAFETY: `fds` has room for the two descriptors pipe(2) writes.
+        if unsafe { libc::pipe(fds.as_mut_ptr()) } != 0 {
+            return Err(os_error("pipe"));
+        }
+        // Fork while holding the hdf5 crate's global lock, so that no other thread of this
+        // process is inside the library (or holds its lock) in the child's copy.
+        // SAFETY: the child only runs the import, writes to the pipe and `_exit`s.
+        let pid = hdf5::sync::sync(|| unsafe { libc::fork() });
+        if pid < 0 {
+            // SAFETY: both descriptors are ours and open.
+            unsafe {
+                libc::close(fds[0]);
+                libc::close(fds[1]);
+            }
+            return Err(os_error("fork"));
+        }
+        if pid == 0 {
+            // SAFETY: the read end is ours; the write end becomes the File below.
+            unsafe { libc::close(fds[0]) };
+            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                import_in_process(src, out, opts)
+            }))
+            .unwrap_or_else(|_| {
+                Err(FeatureError::Invalid {
+                    file: src.display().to_string(),
+                    problem: "the import panicked".into(),
+                })
+            });
+            let message = serde_json::to_vec(&Wire::from(result)).unwrap_or_default();
+            // SAFETY: fds[1] is the open write end of the pipe, owned by this File from here on.
+            let mut pipe = unsafe { File::from_raw_fd(fds[1]) };
+            let code = i32::from(pipe.write_all(&message).is_err());
+            drop(pipe);
+            // SAFETY: leaves the child without running the parent's exit handlers or destructors.
+            unsafe { libc::_exit(code) };
+        }
+        // SAFETY: the write end belongs to the child now; fds[0] is owned by the File below.
+        unsafe { libc::close(fds[1]) };
+        let mut pipe = unsafe { File::from_raw_fd(fds[0]) };
+        let mut message = Vec::new();
+        let read = pipe.read_to_end(&mut message);
+        let mut status = 0i32;
+        // SAFETY: waits for our own child.
+        unsafe { libc::waitpid(pid, &mut status, 0) };
+        let answer = serde_json::from_slice::<Wire>(&message).ok();
+        match (answer, read) {
+            (Some(w), Ok(_)) if libc::WIFEXITED(status) => w.into(),
+            _ => {
+                // a crashed child may leave its temporary output (`<out>.<child pid>.tmp`)
+                if let Some(name) = out.file_name() {
+                    let mut tmp = name.to_os_string();
+                    tmp.push(format!(".{pid}.tmp"));
+                    let _ = std::fs::remove_file(out.with_file_name(tmp));
+                }
+                let how = if libc::WIFSIGNALED(status) {
+                    format!("signal {}", libc::WTERMSIG(status))
+                } else {
+                    format!("exit status {}", libc::WEXITSTATUS(status))
+                };
+                Err(FeatureError::Invalid {
+                    file,
+                    problem: format!(
+                        "the HDF5 library crashed reading the file ({how}): it is damaged or not \
+                         an HDF5 file"
+                    ),
+                })
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -215,6 +445,30 @@ mod tests {
         let v = store.inpainted("S", "12", "a", "b").unwrap().unwrap();
         assert_eq!(v[6 * 3 + 2], val(0, 3, 2) as f32);
         assert!(store.inpainted("S", "12", "b", "a").unwrap().is_none());
+    }
+
+    /// A file found by `tests/fuzz_loaders.rs` (a byte-flipped import base) on which libhdf5 1.10.8
+    /// segfaults in `memcpy`: the import reports it as an error naming the file.
+    #[test]
+    fn a_file_that_crashes_libhdf5_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = dir.path().join("damaged.hdf5");
+        let crash =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/hdf5_crash.hdf5");
+        std::fs::copy(&crash, &src).unwrap();
+        let out = dir.path().join("o.safetensors");
+        let opts = ImportOptions {
+            dim: 4,
+            progress: false,
+            ..Default::default()
+        };
+        let e = import_hdf5(&src, &out, &opts).unwrap_err();
+        assert!(e.to_string().contains("damaged.hdf5"), "{e}");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "only the source is left"
+        );
     }
 
     #[test]
