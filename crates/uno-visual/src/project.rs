@@ -126,14 +126,53 @@ fn sample(data: &[u8], w: usize, h: usize, channels: usize, x: f64, y: f64, out:
     }
 }
 
-fn warp_channels(data: &[u8], w: usize, h: usize, channels: usize, hom: &Homography) -> Vec<u8> {
+/// The destination pixels that can receive a non-zero value from the source box
+/// `[x0, x1] × [y0, y1]` (inclusive): the mapped corners' bounding box, widened by a pixel for the
+/// bilinear footprint; the whole image when a corner maps behind the camera.
+fn dst_window(
+    hom: &Homography,
+    (x0, x1, y0, y1): (usize, usize, usize, usize),
+    w: usize,
+    h: usize,
+) -> (usize, usize, usize, usize) {
+    let corners = [
+        (x0 as f64 - 1.0, y0 as f64 - 1.0),
+        (x1 as f64 + 1.0, y0 as f64 - 1.0),
+        (x0 as f64 - 1.0, y1 as f64 + 1.0),
+        (x1 as f64 + 1.0, y1 as f64 + 1.0),
+    ];
+    let (mut lx, mut hx, mut ly, mut hy) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in corners {
+        let Some((u, v)) = apply(hom, x, y) else {
+            return (0, w - 1, 0, h - 1);
+        };
+        (lx, hx, ly, hy) = (lx.min(u), hx.max(u), ly.min(v), hy.max(v));
+    }
+    let clip = |v: f64, n: usize| v.clamp(0.0, (n - 1) as f64) as usize;
+    (
+        clip(lx.floor() - 1.0, w),
+        clip(hx.ceil() + 1.0, w),
+        clip(ly.floor() - 1.0, h),
+        clip(hy.ceil() + 1.0, h),
+    )
+}
+
+fn warp_channels(
+    data: &[u8],
+    w: usize,
+    h: usize,
+    channels: usize,
+    hom: &Homography,
+    window: (usize, usize, usize, usize),
+) -> Vec<u8> {
     let mut out = vec![0u8; w * h * channels];
     let Some(inv) = invert(hom) else {
         return out;
     };
+    let (wx0, wx1, wy0, wy1) = window;
     let mut px = [0u8; 3];
-    for y in 0..h {
-        for x in 0..w {
+    for y in wy0..=wy1 {
+        for x in wx0..=wx1 {
             let Some((sx, sy)) = apply(&inv, x as f64, y as f64) else {
                 continue;
             };
@@ -149,20 +188,34 @@ fn warp_channels(data: &[u8], w: usize, h: usize, channels: usize, hom: &Homogra
 }
 
 /// `cv2.warpPerspective(mask, H, (640, 480))`: dst(x, y) = src(H⁻¹ (x, y)), bilinear, border 0.
+/// Only the destination window that the mask's non-zero box can reach is computed (the rest is 0
+/// either way), which makes a mask warp several times cheaper than a full-frame one.
 pub fn warp_gray(src: &Gray, hom: &Homography) -> Gray {
+    let (w, h) = (src.width, src.height);
+    let spans = src.spans();
+    let data = match (spans.first(), spans.last()) {
+        (Some(first), Some(last)) => {
+            let x0 = spans.iter().map(|s| s[1]).min().unwrap_or(0);
+            let x1 = spans.iter().map(|s| s[2]).max().unwrap_or(0);
+            let window = dst_window(hom, (x0, x1, first[0], last[0]), w, h);
+            warp_channels(&src.data, w, h, 1, hom, window)
+        }
+        _ => vec![0; w * h],
+    };
     Gray {
-        width: src.width,
-        height: src.height,
-        data: warp_channels(&src.data, src.width, src.height, 1, hom),
+        width: w,
+        height: h,
+        data,
     }
 }
 
-/// [`warp_gray`] for an RGB view.
+/// [`warp_gray`] for an RGB view (the whole frame).
 pub fn warp_rgb(src: &Rgb, hom: &Homography) -> Rgb {
+    let (w, h) = (src.width, src.height);
     Rgb {
-        width: src.width,
-        height: src.height,
-        data: warp_channels(&src.data, src.width, src.height, 3, hom),
+        width: w,
+        height: h,
+        data: warp_channels(&src.data, w, h, 3, hom, (0, w - 1, 0, h - 1)),
     }
 }
 
@@ -204,6 +257,41 @@ pub fn composite(warped_inpaint: &Rgb, warped_mask: &Gray, original: &Rgb) -> Rg
     out
 }
 
+/// Step 06 for one neighbour: `combine_images_with_mask(warp(mask), warp(inpainted), neighbour)`
+/// with `H` = `view_homography(target view, neighbour view)`. Equal to [`composite`] of the
+/// full-frame warps, but the inpainted frame is only resampled inside the paste region.
+pub fn project_to_neighbour(
+    inpainted: &Rgb,
+    target_mask: &Gray,
+    neighbour: &Rgb,
+    hom: &Homography,
+) -> Rgb {
+    let region = paste_region(&warp_gray(target_mask, hom));
+    let mut out = neighbour.clone();
+    let Some(inv) = invert(hom) else {
+        return out;
+    };
+    let (w, h) = (inpainted.width, inpainted.height);
+    for y in 0..region.height {
+        for x in 0..region.width {
+            if region.get(x, y) == 0 {
+                continue;
+            }
+            let mut px = [0u8; 3];
+            if let Some((sx, sy)) = apply(&inv, x as f64, y as f64)
+                && sx > -1.0
+                && sy > -1.0
+                && sx < w as f64
+                && sy < h as f64
+            {
+                sample(&inpainted.data, w, h, 3, sx, sy, &mut px);
+            }
+            out.put(x, y, px);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -229,6 +317,45 @@ mod tests {
         // looking up (view 24 from 12): the centre of view 24 is 30° above, i.e. above the centre
         let (_, y) = apply(&invert(&view_homography(12, 24)).unwrap(), k[0][2], k[1][2]).unwrap();
         assert!(y < k[1][2] - 200.0, "{y}");
+    }
+
+    #[test]
+    fn windowed_mask_warp_equals_the_full_frame_warp() {
+        // right, up (the bottom mask is out of sight there), down, and rows 0 / 2
+        let mut seen = 0;
+        for (p, to) in [(17, 18), (17, 29), (17, 5), (3, 2), (27, 15)] {
+            let mask = crate::mask::target_mask(p, [300, 260]);
+            let h = view_homography(p, to);
+            let full = warp_channels(
+                &mask.data,
+                WIDTH,
+                HEIGHT,
+                1,
+                &h,
+                (0, WIDTH - 1, 0, HEIGHT - 1),
+            );
+            let windowed = warp_gray(&mask, &h);
+            assert_eq!(windowed.data, full, "{p} -> {to}");
+            seen += usize::from(windowed.count_nonzero() > 0);
+        }
+        assert_eq!(seen, 4);
+    }
+
+    #[test]
+    fn projecting_one_neighbour_equals_the_full_frame_composite() {
+        let scene = crate::render::WaveScene::new(9);
+        let inpainted = crate::render::render_view(&scene, 17);
+        let neighbour = crate::render::render_view(&crate::render::WaveScene::new(10), 18);
+        let mask = crate::mask::target_mask(17, [380, 250]);
+        for to in [18, 5, 29, 16] {
+            let h = view_homography(17, to);
+            let full = composite(&warp_rgb(&inpainted, &h), &warp_gray(&mask, &h), &neighbour);
+            assert_eq!(
+                project_to_neighbour(&inpainted, &mask, &neighbour, &h),
+                full,
+                "{to}"
+            );
+        }
     }
 
     #[test]

@@ -52,7 +52,10 @@ fn the_rotation_homography_maps_a_direction_to_the_same_direction() {
 #[test]
 fn warping_a_view_reproduces_its_neighbour_on_the_overlap() {
     let scene = WaveScene::new(4);
-    let views: Vec<Rgb> = [12, 13, 24, 23, 11].iter().map(|&ix| render_view(&scene, ix)).collect();
+    let views: Vec<Rgb> = [12, 13, 24, 23, 11]
+        .iter()
+        .map(|&ix| render_view(&scene, ix))
+        .collect();
     // right, top and left (the heading wraps: 23) neighbours of view 12, and bottom-left (11)
     for (k, to) in [(1, 13), (2, 24), (3, 23), (4, 11)] {
         let warped = warp_rgb(&views[0], &view_homography(12, to));
@@ -76,7 +79,11 @@ fn an_object_pasted_in_one_view_lands_where_the_neighbour_sees_it() {
     impl Scene for Disc {
         fn color(&self, d: [f64; 3]) -> [u8; 3] {
             let cos = d[0] * self.1[0] + d[1] * self.1[1] + d[2] * self.1[2];
-            if cos > 0.06f64.cos() { [255, 0, 0] } else { self.0.color(d) }
+            if cos > 0.06f64.cos() {
+                [255, 0, 0]
+            } else {
+                self.0.color(d)
+            }
         }
     }
     // 20° right of view 12's axis, slightly down: visible in both 12 and 13
@@ -94,7 +101,11 @@ fn an_object_pasted_in_one_view_lands_where_the_neighbour_sees_it() {
     }
     let h = view_homography(12, 13);
     let warped_mask = obvln_uno_visual::project::warp_gray(&mask, &h);
-    let pasted = composite(&warp_rgb(&src, &h), &warped_mask, &render_view(&without, 13));
+    let pasted = composite(
+        &warp_rgb(&src, &h),
+        &warped_mask,
+        &render_view(&without, 13),
+    );
     let truth = render_view(&with, 13);
     let centroid = |img: &Rgb| {
         let (mut sx, mut sy, mut n) = (0.0, 0.0, 0.0);
@@ -112,7 +123,9 @@ fn an_object_pasted_in_one_view_lands_where_the_neighbour_sees_it() {
     };
     let (px, py, pn) = centroid(&pasted);
     let (tx, ty, tn) = centroid(&truth);
-    eprintln!("pasted disc centroid ({px:.2}, {py:.2}) of {pn} px; rendered ({tx:.2}, {ty:.2}) of {tn} px");
+    eprintln!(
+        "pasted disc centroid ({px:.2}, {py:.2}) of {pn} px; rendered ({tx:.2}, {ty:.2}) of {tn} px"
+    );
     assert!((px - tx).abs() < 0.25 && (py - ty).abs() < 0.25);
     // the 5 × 5 erosion takes a 2-pixel rim off the pasted region
     assert!(pn < tn && pn > 0.6 * tn, "{pn} vs {tn}");
