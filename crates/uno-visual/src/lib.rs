@@ -7,7 +7,8 @@
 //! neighbouring views), [`gmm`] (step 04: the per-category Gaussian-mixture filter on CLIP scores),
 //! [`project`] (steps 02 / 06: the rotation homography between views of one panorama, the warp,
 //! the eroded paste), [`select`] (the `Inpainter` / `Scorer` interfaces, weight-free implementations,
-//! step 05's choice), [`render`] (synthetic 360° scenes rendered to the 36 views).
+//! step 05's choice), [`resize`] (the ViT input: Pillow-exact bicubic resize, crop, normalise),
+//! [`render`] (synthetic 360° scenes rendered to the 36 views).
 
 pub mod fill;
 pub mod gmm;
@@ -16,6 +17,7 @@ pub mod io;
 pub mod mask;
 pub mod project;
 pub mod render;
+pub mod resize;
 pub mod select;
 pub mod target;
 

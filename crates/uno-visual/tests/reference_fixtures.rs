@@ -174,3 +174,61 @@ fn gmm_with_its_own_kmeans_init_matches_sklearn_1_0_2_end_to_end() {
         assert_eq!(kept, ints(&c["kept_indices"]), "{name}: kept");
     }
 }
+
+/// The ViT preprocessing against Pillow 13.0.0 / 10.4.0 and torchvision (fixtures: two 640 × 480
+/// images, their 330 × 248 `Image.BICUBIC` resizes, the float of each byte after ToTensor +
+/// Normalize, and corners and sums of the real 3 × 224 × 224 transform outputs).
+#[test]
+fn vit_preprocessing_equals_pillow_and_torchvision() {
+    use obvln_uno_visual::resize::{resize_bicubic, vit_input};
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let bytes = std::fs::read(dir.join("pil_bicubic.safetensors")).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let f32s = |name: &str| -> Vec<f32> {
+        st.tensor(name)
+            .unwrap()
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect()
+    };
+    let lut = f32s("lut");
+    for (v, want) in lut.iter().enumerate() {
+        assert_eq!(((v as f32 / 255.0) - 0.5) / 0.5, *want, "byte {v}");
+    }
+    for i in 0..2 {
+        let img = obvln_uno_visual::io::read_rgb(&dir.join(format!("pil_input{i}.png"))).unwrap();
+        assert_eq!((img.width, img.height), (640, 480));
+        let resized = resize_bicubic(&img, 330, 248);
+        let want = st.tensor(&format!("resized{i}")).unwrap().data().to_vec();
+        let differ = resized
+            .data
+            .iter()
+            .zip(&want)
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(differ, 0, "image {i}: {differ} bytes differ from Pillow");
+        let x = vit_input(&img);
+        assert_eq!(x.len(), 3 * 224 * 224);
+        let corner = f32s(&format!("tensor{i}_corner"));
+        for c in 0..3 {
+            for y in 0..4 {
+                for xx in 0..4 {
+                    assert_eq!(x[c * 224 * 224 + y * 224 + xx], corner[c * 16 + y * 4 + xx]);
+                }
+            }
+        }
+        let sum: f64 = x.iter().map(|&v| v as f64).sum();
+        let want_sum = f64::from_le_bytes(
+            st.tensor(&format!("tensor{i}_sum_f64"))
+                .unwrap()
+                .data()
+                .try_into()
+                .unwrap(),
+        );
+        assert!(
+            (sum - want_sum).abs() < 1e-6,
+            "image {i}: sum {sum} vs {want_sum}"
+        );
+    }
+}
