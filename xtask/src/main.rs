@@ -28,6 +28,8 @@ mod plot;
 mod soak;
 mod synth;
 mod uno;
+#[cfg(feature = "model")]
+mod uno_visual;
 
 #[derive(Parser)]
 #[command(
@@ -77,6 +79,9 @@ enum Command {
     Features(features::FeaturesArgs),
     /// Generate the synthetic world (data root for the demo and tests).
     Synth(synth::Args),
+    /// R2R-UNO's visual pipeline: steps 01–06 and the ViT features of every blocked edge.
+    #[cfg(feature = "model")]
+    UnoVisual(uno_visual::UnoVisualArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -108,6 +113,8 @@ fn main() -> anyhow::Result<()> {
         #[cfg(feature = "model")]
         Command::Soak(args) => soak::run(args),
         Command::Synth(args) => synth::run(args),
+        #[cfg(feature = "model")]
+        Command::UnoVisual(args) => uno_visual::run_cmd(args),
         Command::Features(args) => features::run(args),
     }
 }

@@ -8,13 +8,15 @@
 //! [`project`] (steps 02 / 06: the rotation homography between views of one panorama, the warp,
 //! the eroded paste), [`select`] (the `Inpainter` / `Scorer` interfaces, weight-free implementations,
 //! step 05's choice), [`resize`] (the ViT input: Pillow-exact bicubic resize, crop, normalise),
-//! [`render`] (synthetic 360° scenes rendered to the 36 views).
+//! [`render`] (synthetic 360° scenes rendered to the 36 views), [`pipeline`] (all of it end to
+//! end, resumable per entry).
 
 pub mod fill;
 pub mod gmm;
 pub mod image;
 pub mod io;
 pub mod mask;
+pub mod pipeline;
 pub mod project;
 pub mod render;
 pub mod resize;

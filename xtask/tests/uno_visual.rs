@@ -1,0 +1,56 @@
+//! `cargo xtask uno-visual` as a process on a synthetic world: steps 01–06 and the (tiny, seeded)
+//! ViT features for the first entries, an output store of the world's feature width, a resumed
+//! rerun that redoes nothing, and a clear error for a data root without block_edge_list.json.
+#![cfg(feature = "model")]
+
+use std::process::Command;
+
+use obvln_data::features::{InpaintStore, SafetensorsFeatureStore};
+
+fn xtask(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_xtask"))
+        .args(args)
+        .env_remove(obvln_io::DATA_DIR_ENV)
+        .output()
+        .expect("run xtask")
+}
+
+#[test]
+fn uno_visual_runs_end_to_end_and_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("world");
+    obvln_synth::generate(&obvln_synth::SynthConfig::small(2), &root).unwrap();
+    let out = tmp.path().join("visual");
+    let args = [
+        "uno-visual",
+        "--data-dir",
+        root.to_str().unwrap(),
+        "--views",
+        "synthetic",
+        "--out",
+        out.to_str().unwrap(),
+        "--fidelity",
+        "fixed",
+        "--vit",
+        "tiny",
+        "--vit-dim",
+        "16",
+        "--limit",
+        "2",
+    ];
+    let o = xtask(&args);
+    let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("2 entries (2 scored, 2 projected"), "{text}");
+    let store = SafetensorsFeatureStore::open(&out.join("inpaint_features.safetensors")).unwrap();
+    assert_eq!((store.len(), InpaintStore::dim(&store)), (2, 16));
+    let o = xtask(&args);
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(text.contains("2 entries (0 scored, 0 projected"), "{text}");
+
+    std::fs::remove_file(root.join("R2R-UNO/block_edge_list.json")).unwrap();
+    let o = xtask(&args);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("block_edge_list.json"), "{err}");
+}
