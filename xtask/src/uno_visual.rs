@@ -64,6 +64,10 @@ pub struct UnoVisualArgs {
     /// Views per ViT batch (the reference uses 64; 36 = one panorama).
     #[arg(long, default_value_t = 36)]
     batch: usize,
+    /// Also write the released layout `inpaint_features.hdf5` (float64, gzip, attributes) here.
+    #[cfg(feature = "hdf5")]
+    #[arg(long)]
+    hdf5: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -188,5 +192,13 @@ pub fn run_cmd(args: UnoVisualArgs) -> Result<()> {
         t.elapsed().as_secs_f64(),
         args.out.join("inpaint_features.safetensors").display()
     );
+    #[cfg(feature = "hdf5")]
+    if let Some(h5) = &args.hdf5 {
+        let store = obvln_data::features::SafetensorsFeatureStore::open(
+            &args.out.join("inpaint_features.safetensors"),
+        )?;
+        let n = obvln_data::features::hdf5_import::export_inpaint_hdf5(&store, h5)?;
+        println!("{n} datasets -> {}", h5.display());
+    }
     Ok(())
 }

@@ -44,9 +44,18 @@ fn uno_visual_runs_end_to_end_and_resumes() {
     assert!(text.contains("2 entries (2 scored, 2 projected"), "{text}");
     let store = SafetensorsFeatureStore::open(&out.join("inpaint_features.safetensors")).unwrap();
     assert_eq!((store.len(), InpaintStore::dim(&store)), (2, 16));
-    let o = xtask(&args);
+    let h5 = tmp.path().join("inpaint_features.hdf5");
+    #[allow(unused_mut)]
+    let mut again = args.to_vec();
+    #[cfg(feature = "hdf5")]
+    again.extend(["--hdf5", h5.to_str().unwrap()]);
+    let o = xtask(&again);
     let text = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(text.contains("2 entries (0 scored, 0 projected"), "{text}");
+    if cfg!(feature = "hdf5") {
+        assert!(text.contains("2 datasets ->"), "{text}");
+        assert!(h5.is_file());
+    }
 
     std::fs::remove_file(root.join("R2R-UNO/block_edge_list.json")).unwrap();
     let o = xtask(&args);

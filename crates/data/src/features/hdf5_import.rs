@@ -162,6 +162,97 @@ pub fn import_in_process(
     })
 }
 
+/// Writes an inpaint feature store (ours, `{scan}_{path_id}_{vpA}_{vpB}` keys) as the released
+/// `inpaint_features.hdf5`: one float64 (36, dim) gzip dataset per key with the attributes of
+/// `VLN-DUET/preprocess/compute_feature.py` (`scanId`, `pathId`, `edge_0`, `edge_1`, `image_w`
+/// 640, `image_h` 480, `vfov` 60). Written to a temporary file and renamed: no partial output.
+pub fn export_inpaint_hdf5(
+    store: &super::SafetensorsFeatureStore,
+    out: &Path,
+) -> Result<usize, FeatureError> {
+    use std::str::FromStr;
+
+    use hdf5::types::VarLenUnicode;
+
+    let name = out.display().to_string();
+    let h5 = |key: &str, e: hdf5::Error| FeatureError::Invalid {
+        file: name.clone(),
+        problem: format!("key {key:?}: {e}"),
+    };
+    let mut tmp_name = out.file_name().unwrap_or_default().to_os_string();
+    tmp_name.push(format!(".{}.tmp", std::process::id()));
+    let tmp = out.with_file_name(tmp_name);
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| obvln_io::IoError::io(dir, e))?;
+    }
+    let dim = super::InpaintStore::dim(store);
+    let keys: Vec<String> = store.keys().into_iter().map(String::from).collect();
+    let result = (|| -> Result<(), FeatureError> {
+        let file = hdf5::File::create(&tmp).map_err(|e| h5("", e))?;
+        for key in &keys {
+            let parts: Vec<&str> = key.split('_').collect();
+            let [scan, path_id, a, b] = parts[..] else {
+                return Err(FeatureError::Invalid {
+                    file: store.file().to_string(),
+                    problem: format!("key {key:?} is not {{scan}}_{{path_id}}_{{vpA}}_{{vpB}}"),
+                });
+            };
+            let v = store.get(key)?.ok_or_else(|| FeatureError::MissingKey {
+                file: store.file().to_string(),
+                key: key.clone(),
+            })?;
+            let data: Vec<f64> = v.iter().map(|&x| x as f64).collect();
+            let arr = ndarray::Array2::from_shape_vec((NUM_VIEWS, dim), data).map_err(|e| {
+                FeatureError::Invalid {
+                    file: store.file().to_string(),
+                    problem: format!("key {key:?}: {e}"),
+                }
+            })?;
+            let ds = file
+                .new_dataset_builder()
+                .deflate(4)
+                .with_data(&arr)
+                .create(key.as_str())
+                .map_err(|e| h5(key, e))?;
+            for (attr, value) in [
+                ("scanId", scan),
+                ("pathId", path_id),
+                ("edge_0", a),
+                ("edge_1", b),
+            ] {
+                let text = VarLenUnicode::from_str(value).map_err(|e| FeatureError::Invalid {
+                    file: name.clone(),
+                    problem: format!("key {key:?}: attribute {attr}: {e}"),
+                })?;
+                ds.new_attr::<VarLenUnicode>()
+                    .shape(())
+                    .create(attr)
+                    .and_then(|at| at.write_scalar(&text))
+                    .map_err(|e| h5(key, e))?;
+            }
+            for (attr, value) in [("image_w", 640i64), ("image_h", 480), ("vfov", 60)] {
+                ds.new_attr::<i64>()
+                    .shape(())
+                    .create(attr)
+                    .and_then(|at| at.write_scalar(&value))
+                    .map_err(|e| h5(key, e))?;
+            }
+        }
+        Ok(())
+    })();
+    match result {
+        Ok(()) => std::fs::rename(&tmp, out).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            obvln_io::IoError::io(out, e).into()
+        }),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+    .map(|()| keys.len())
+}
+
 #[cfg(unix)]
 mod isolated {
     use std::fs::File;
@@ -445,6 +536,79 @@ mod tests {
         let v = store.inpainted("S", "12", "a", "b").unwrap().unwrap();
         assert_eq!(v[6 * 3 + 2], val(0, 3, 2) as f32);
         assert!(store.inpainted("S", "12", "b", "a").unwrap().is_none());
+    }
+
+    #[test]
+    fn inpaint_store_exports_to_the_release_hdf5_layout_and_imports_back() {
+        use crate::features::{FeatureWriter, InpaintStore};
+        let dir = tempfile::tempdir().unwrap();
+        let src = dir.path().join("inpaint.safetensors");
+        let mut w = FeatureWriter::new(5, FeatureKind::Inpaint);
+        for (k, key) in ["S1_12_a_b", "S1_12_b_a", "S2_7_c_d"].iter().enumerate() {
+            w.insert(
+                *key,
+                (0..36 * 5).map(|i| (k * 1000 + i) as f32 * 0.25).collect(),
+            )
+            .unwrap();
+        }
+        w.write(&src).unwrap();
+        let store = SafetensorsFeatureStore::open(&src).unwrap();
+        let h5 = dir.path().join("inpaint_features.hdf5");
+        assert_eq!(export_inpaint_hdf5(&store, &h5).unwrap(), 3);
+        let f = hdf5::File::open(&h5).unwrap();
+        let ds = f.dataset("S1_12_b_a").unwrap();
+        assert_eq!(ds.shape(), vec![36, 5]);
+        assert_eq!(ds.dtype().unwrap().size(), 8, "float64");
+        let attr = |n: &str| {
+            ds.attr(n)
+                .unwrap()
+                .read_scalar::<hdf5::types::VarLenUnicode>()
+                .unwrap()
+                .to_string()
+        };
+        assert_eq!(
+            [
+                attr("scanId"),
+                attr("pathId"),
+                attr("edge_0"),
+                attr("edge_1")
+            ],
+            ["S1", "12", "b", "a"]
+        );
+        assert_eq!(
+            ds.attr("image_w").unwrap().read_scalar::<i64>().unwrap(),
+            640
+        );
+        drop(f);
+        let back = dir.path().join("back.safetensors");
+        let opts = ImportOptions {
+            dim: 5,
+            kind: FeatureKind::Inpaint,
+            progress: false,
+            ..Default::default()
+        };
+        import_hdf5(&h5, &back, &opts).unwrap();
+        let again = SafetensorsFeatureStore::open(&back).unwrap();
+        for (s, p, a, b) in [
+            ("S1", "12", "a", "b"),
+            ("S1", "12", "b", "a"),
+            ("S2", "7", "c", "d"),
+        ] {
+            assert_eq!(
+                again.inpainted(s, p, a, b).unwrap(),
+                store.inpainted(s, p, a, b).unwrap()
+            );
+        }
+        // a key that is not {scan}_{path}_{a}_{b}: an error, no file
+        let odd = dir.path().join("odd.safetensors");
+        let mut w = FeatureWriter::new(5, FeatureKind::Inpaint);
+        w.insert("S_1_a", vec![0.0; 36 * 5]).unwrap();
+        w.write(&odd).unwrap();
+        let out = dir.path().join("odd.hdf5");
+        let e =
+            export_inpaint_hdf5(&SafetensorsFeatureStore::open(&odd).unwrap(), &out).unwrap_err();
+        assert!(e.to_string().contains("S_1_a"), "{e}");
+        assert!(!out.exists());
     }
 
     /// A file found by `tests/fuzz_loaders.rs` (a byte-flipped import base) on which libhdf5 1.10.8
