@@ -19,6 +19,9 @@ enum FeaturesCommand {
     /// Convert pth_vit_base_patch16_224_imagenet.hdf5 / inpaint_features.hdf5 to safetensors
     /// (needs `cargo xtask` built with `--features hdf5`).
     Import(ImportArgs),
+    /// The ViT features of every included viewpoint's 36 views (the released views file's recipe).
+    #[cfg(feature = "model")]
+    Extract(crate::uno_visual::ExtractArgs),
     /// Print key count, dimension and kind of a safetensors feature file.
     Info {
         /// The .safetensors feature file.
@@ -50,6 +53,8 @@ struct ImportArgs {
 pub fn run(args: FeaturesArgs) -> anyhow::Result<()> {
     match args.command {
         FeaturesCommand::Import(a) => import(a),
+        #[cfg(feature = "model")]
+        FeaturesCommand::Extract(a) => crate::uno_visual::extract(a),
         FeaturesCommand::Info { file } => {
             let store = SafetensorsFeatureStore::open(&file)?;
             println!(

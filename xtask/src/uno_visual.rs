@@ -46,6 +46,20 @@ pub struct UnoVisualArgs {
     /// `synthetic` (mask overlap), or step 04's `inpaint_score.json` from your own CLIP run.
     #[arg(long, default_value = "synthetic")]
     scores: String,
+    #[command(flatten)]
+    vit: VitArgs,
+    /// Only the first N entries.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Also write the released layout `inpaint_features.hdf5` (float64, gzip, attributes) here.
+    #[cfg(feature = "hdf5")]
+    #[arg(long)]
+    hdf5: Option<PathBuf>,
+}
+
+/// The image encoder of the features.
+#[derive(Args)]
+pub struct VitArgs {
     #[arg(long, value_enum, default_value = "base")]
     vit: VitSize,
     /// Width of `--vit tiny` (the feature width the environment reads must match its views').
@@ -54,9 +68,7 @@ pub struct UnoVisualArgs {
     /// timm weights (safetensors or .pth) for `--vit base`.
     #[arg(long)]
     vit_weights: Option<PathBuf>,
-    /// Only the first N entries.
-    #[arg(long)]
-    limit: Option<usize>,
+    /// Seeds the random ViT (without weights), the synthetic views and the choices.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[arg(long, default_value = "cpu")]
@@ -64,10 +76,38 @@ pub struct UnoVisualArgs {
     /// Views per ViT batch (the reference uses 64; 36 = one panorama).
     #[arg(long, default_value_t = 36)]
     batch: usize,
-    /// Also write the released layout `inpaint_features.hdf5` (float64, gzip, attributes) here.
-    #[cfg(feature = "hdf5")]
-    #[arg(long)]
-    hdf5: Option<PathBuf>,
+}
+
+impl VitArgs {
+    fn extractor(&self) -> Result<VitFeatures> {
+        let device = self.device.device()?;
+        device.seed(self.seed);
+        let (config, dim) = match self.vit {
+            VitSize::Base => (VitConfig::base(), 768),
+            VitSize::Tiny => (
+                VitConfig::new()
+                    .with_embed_dim(self.vit_dim)
+                    .with_depth(2)
+                    .with_num_heads(4),
+                self.vit_dim,
+            ),
+        };
+        let mut model = config.init(&device);
+        if let Some(w) = &self.vit_weights {
+            model
+                .load_timm(w)?
+                .require_complete(w)
+                .with_context(|| format!("{}: not a complete timm ViT state dict", w.display()))?;
+        } else {
+            tracing::warn!("no --vit-weights: features come from a seeded random ViT");
+        }
+        Ok(VitFeatures {
+            model,
+            device,
+            dim,
+            batch: self.batch,
+        })
+    }
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -121,42 +161,17 @@ pub fn run_cmd(args: UnoVisualArgs) -> Result<()> {
     if let Some(n) = args.limit {
         all.truncate(n);
     }
-    let device = args.device.device()?;
-    device.seed(args.seed);
-    let (config, dim) = match args.vit {
-        VitSize::Base => (VitConfig::base(), 768),
-        VitSize::Tiny => (
-            VitConfig::new()
-                .with_embed_dim(args.vit_dim)
-                .with_depth(2)
-                .with_num_heads(4),
-            args.vit_dim,
-        ),
-    };
-    let mut model = config.init(&device);
-    if let Some(w) = &args.vit_weights {
-        model
-            .load_timm(w)?
-            .require_complete(w)
-            .with_context(|| format!("{}: not a complete timm ViT state dict", w.display()))?;
-    } else {
-        tracing::warn!("no --vit-weights: features come from a seeded random ViT");
-    }
-    let mut extractor = VitFeatures {
-        model,
-        device,
-        dim,
-        batch: args.batch,
-    };
+    let seed = args.vit.seed;
+    let mut extractor = args.vit.extractor()?;
     let mut views: Box<dyn ViewSource> = if args.views == "synthetic" {
-        Box::new(SyntheticViews::new(args.seed))
+        Box::new(SyntheticViews::new(seed))
     } else {
         Box::new(DirectoryViews {
             dir: PathBuf::from(&args.views),
         })
     };
     let mut inpainter: Box<dyn Inpainter> = if args.inpainter == "synthetic" {
-        Box::new(SyntheticInpainter { seed: args.seed })
+        Box::new(SyntheticInpainter { seed })
     } else {
         Box::new(DirectoryInpainter {
             dir: PathBuf::from(&args.inpainter),
@@ -169,7 +184,7 @@ pub fn run_cmd(args: UnoVisualArgs) -> Result<()> {
     };
     let cfg = PipelineConfig {
         fidelity,
-        seed: args.seed,
+        seed,
         out: args.out.clone(),
         progress: true,
     };
@@ -200,5 +215,78 @@ pub fn run_cmd(args: UnoVisualArgs) -> Result<()> {
         let n = obvln_data::features::hdf5_import::export_inpaint_hdf5(&store, h5)?;
         println!("{n} datasets -> {}", h5.display());
     }
+    Ok(())
+}
+
+/// `cargo xtask features extract`: the released `pth_vit_base_patch16_224_imagenet.hdf5` recipe
+/// (the 36 views of every included viewpoint through the ViT, token 0) into a views store.
+#[derive(Args)]
+pub struct ExtractArgs {
+    /// Data root with connectivity/ (default: $VLN_DATA_DIR).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// The views: a directory `<scan>/<vp>/<ix>.jpg`, or `synthetic`.
+    #[arg(long)]
+    views: String,
+    /// Output views store (.safetensors, keys `{scan}_{vp}`).
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    vit: VitArgs,
+    /// Only the first N viewpoints (scans sorted, connectivity order).
+    #[arg(long)]
+    limit: Option<usize>,
+}
+
+pub fn extract(args: ExtractArgs) -> Result<()> {
+    let data = match &args.data_dir {
+        Some(d) => d.clone(),
+        None => obvln_io::data_dir().context("give --data-dir or set VLN_DATA_DIR")?,
+    };
+    let graphs = obvln_graph::load_all(&data.join("connectivity"))
+        .with_context(|| format!("loading {}", data.join("connectivity").display()))?;
+    let mut todo: Vec<(String, String)> = Vec::new();
+    for (scan, g) in &graphs {
+        for (i, v) in g.viewpoints().iter().enumerate() {
+            if v.included {
+                todo.push((scan.clone(), g.id(i).to_string()));
+            }
+        }
+    }
+    if let Some(n) = args.limit {
+        todo.truncate(n);
+    }
+    let mut extractor = args.vit.extractor()?;
+    let mut views: Box<dyn ViewSource> = if args.views == "synthetic" {
+        Box::new(SyntheticViews::new(args.vit.seed))
+    } else {
+        Box::new(DirectoryViews {
+            dir: PathBuf::from(&args.views),
+        })
+    };
+    let keys: Vec<String> = todo.iter().map(|(s, v)| format!("{s}_{v}")).collect();
+    let pb = obvln_io::progress_bar(todo.len() as u64, "views");
+    obvln_data::features::write_features_with(
+        &args.out,
+        extractor.dim(),
+        obvln_data::features::FeatureKind::Views,
+        &keys,
+        |i, key, buf| {
+            let (scan, vp) = &todo[i];
+            let invalid = |e: VisualError| obvln_data::features::FeatureError::Invalid {
+                file: key.to_string(),
+                problem: e.to_string(),
+            };
+            let all: Vec<Rgb> = (0..36)
+                .map(|ix| views.view(scan, vp, ix))
+                .collect::<Result<_, _>>()
+                .map_err(invalid)?;
+            buf.copy_from_slice(&extractor.extract(&all).map_err(invalid)?);
+            pb.inc(1);
+            Ok(())
+        },
+    )?;
+    pb.finish_and_clear();
+    println!("{} viewpoints -> {}", todo.len(), args.out.display());
     Ok(())
 }

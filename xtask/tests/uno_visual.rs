@@ -63,3 +63,36 @@ fn uno_visual_runs_end_to_end_and_resumes() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("block_edge_list.json"), "{err}");
 }
+
+#[test]
+fn features_extract_writes_a_views_store() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("world");
+    obvln_synth::generate(&obvln_synth::SynthConfig::small(2), &root).unwrap();
+    let out = tmp.path().join("views.safetensors");
+    let o = xtask(&[
+        "features",
+        "extract",
+        "--data-dir",
+        root.to_str().unwrap(),
+        "--views",
+        "synthetic",
+        "--out",
+        out.to_str().unwrap(),
+        "--vit",
+        "tiny",
+        "--vit-dim",
+        "16",
+        "--limit",
+        "2",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let store = SafetensorsFeatureStore::open(&out).unwrap();
+    assert_eq!(store.len(), 2);
+    let key = store.keys()[0].to_string();
+    let (scan, vp) = key.split_once('_').unwrap();
+    let v = obvln_data::features::FeatureStore::views(&store, scan, vp).unwrap();
+    assert_eq!(v.len(), 36 * 16);
+    // the 36 views differ, so their features do
+    assert_ne!(&v[..16], &v[16..32]);
+}
