@@ -58,6 +58,16 @@ where
     let mut tmp_name = file_name.to_os_string();
     tmp_name.push(format!(".{}.tmp", std::process::id()));
     let tmp = path.with_file_name(tmp_name);
+    // removes the temporary file on every way out but the rename (a panic in `write` included)
+    struct Cleanup<'p>(&'p Path, bool);
+    impl Drop for Cleanup<'_> {
+        fn drop(&mut self) {
+            if !self.1 {
+                let _ = fs::remove_file(self.0);
+            }
+        }
+    }
+    let mut cleanup = Cleanup(&tmp, false);
     let result = (|| {
         let file = File::create(&tmp)?;
         let mut w = BufWriter::new(file);
@@ -66,16 +76,12 @@ where
         w.get_ref().sync_all()?;
         Ok(())
     })();
-    match result {
-        Ok(()) => fs::rename(&tmp, path).map_err(|e| {
-            let _ = fs::remove_file(&tmp);
-            IoError::io(path, e)
-        }),
-        Err(e) => {
-            let _ = fs::remove_file(&tmp);
-            Err(IoError::io(path, e))
-        }
-    }
+    let result = match result {
+        Ok(()) => fs::rename(&tmp, path).map_err(|e| IoError::io(path, e)),
+        Err(e) => Err(IoError::io(path, e)),
+    };
+    cleanup.1 = result.is_ok();
+    result
 }
 
 /// Atomically writes `bytes` to `path`.
@@ -309,6 +315,20 @@ pub fn init_logging() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_panicking_writer_leaves_no_temporary_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("out.bin");
+        let r = std::panic::catch_unwind(|| {
+            let _ = atomic_write(&p, |w| {
+                w.write_all(b"partial")?;
+                panic!("writer failed");
+            });
+        });
+        assert!(r.is_err());
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
 
     #[test]
     fn duplicate_keys_are_errors_naming_key_and_place() {

@@ -10,6 +10,9 @@ use std::path::Path;
 
 use super::{FeatureError, FeatureKind, NUM_VIEWS, write_features_with};
 
+/// The widest view feature accepted (the release's is 768 + 1000).
+pub const MAX_WIDTH: usize = 1 << 16;
+
 /// What to import.
 #[derive(Debug, Clone)]
 pub struct ImportOptions {
@@ -92,7 +95,9 @@ pub fn import_in_process(
     for key in &keys {
         let ds = file.dataset(key).map_err(|e| h5(Some(key), e))?;
         let shape = ds.shape();
-        if shape.len() != 2 || shape[0] != NUM_VIEWS || shape[1] < opts.dim {
+        // a damaged header can declare any width: refuse absurd ones before allocating
+        if shape.len() != 2 || shape[0] != NUM_VIEWS || shape[1] < opts.dim || shape[1] > MAX_WIDTH
+        {
             return Err(FeatureError::BadShape {
                 file: file_name,
                 key: key.clone(),
@@ -411,13 +416,21 @@ mod isolated {
         if pid == 0 {
             // SAFETY: the read end is ours; the write end becomes the File below.
             unsafe { libc::close(fds[0]) };
+            // a panic inside the HDF5 bindings (e.g. a damaged header's absurd size) is reported
+            // through the pipe like any other error
+            std::panic::set_hook(Box::new(|_| {}));
             let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 import_in_process(src, out, opts)
             }))
-            .unwrap_or_else(|_| {
+            .unwrap_or_else(|payload| {
+                let why = payload
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_default();
                 Err(FeatureError::Invalid {
                     file: src.display().to_string(),
-                    problem: "the import panicked".into(),
+                    problem: format!("the HDF5 reader failed on the damaged file ({why})"),
                 })
             });
             let message = serde_json::to_vec(&Wire::from(result)).unwrap_or_default();
@@ -437,15 +450,24 @@ mod isolated {
         // SAFETY: waits for our own child.
         unsafe { libc::waitpid(pid, &mut status, 0) };
         let answer = serde_json::from_slice::<Wire>(&message).ok();
+        // a child that crashed or failed may leave its temporary output (`<out>.<child pid>.tmp`)
+        let remove_partial = || {
+            if let Some(name) = out.file_name() {
+                let mut tmp = name.to_os_string();
+                tmp.push(format!(".{pid}.tmp"));
+                let _ = std::fs::remove_file(out.with_file_name(tmp));
+            }
+        };
         match (answer, read) {
-            (Some(w), Ok(_)) if libc::WIFEXITED(status) => w.into(),
-            _ => {
-                // a crashed child may leave its temporary output (`<out>.<child pid>.tmp`)
-                if let Some(name) = out.file_name() {
-                    let mut tmp = name.to_os_string();
-                    tmp.push(format!(".{pid}.tmp"));
-                    let _ = std::fs::remove_file(out.with_file_name(tmp));
+            (Some(w), Ok(_)) if libc::WIFEXITED(status) => {
+                let result: Result<ImportReport, FeatureError> = w.into();
+                if result.is_err() {
+                    remove_partial();
                 }
+                result
+            }
+            _ => {
+                remove_partial();
                 let how = if libc::WIFSIGNALED(status) {
                     format!("signal {}", libc::WTERMSIG(status))
                 } else {
