@@ -224,18 +224,32 @@ pub fn warp_rgb(src: &Rgb, hom: &Homography) -> Rgb {
 pub fn paste_region(warped_mask: &Gray) -> Gray {
     let (w, h) = (warped_mask.width, warped_mask.height);
     let binary: Vec<bool> = warped_mask.data.iter().map(|&v| v > 1).collect();
-    // separable erosion: rows then columns, radius 2
-    let mut rows = vec![false; w * h];
+    let mut out = Gray::new(w, h);
+    // only pixels inside the box of the set ones can survive the erosion
+    let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0, usize::MAX, 0);
     for y in 0..h {
-        for x in 0..w {
+        if let Some(first) = binary[y * w..(y + 1) * w].iter().position(|&b| b) {
+            let last = binary[y * w..(y + 1) * w]
+                .iter()
+                .rposition(|&b| b)
+                .unwrap_or(first);
+            (x0, x1, y0, y1) = (x0.min(first), x1.max(last), y0.min(y), y1.max(y));
+        }
+    }
+    if y0 == usize::MAX {
+        return out;
+    }
+    // separable erosion, radius 2: rows then columns
+    let mut rows = vec![false; w * h];
+    for y in y0..=y1 {
+        for x in x0..=x1 {
             let (a, b) = (x.saturating_sub(2), (x + 2).min(w - 1));
             rows[y * w + x] = (a..=b).all(|i| binary[y * w + i]);
         }
     }
-    let mut out = Gray::new(w, h);
-    for y in 0..h {
+    for y in y0..=y1 {
         let (a, b) = (y.saturating_sub(2), (y + 2).min(h - 1));
-        for x in 0..w {
+        for x in x0..=x1 {
             if (a..=b).all(|j| rows[j * w + x]) {
                 out.set(x, y, 255);
             }
