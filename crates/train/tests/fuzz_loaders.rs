@@ -44,33 +44,7 @@ fn toml_configs() {
 fn tiny_checkpoint(tmp: &Path) -> (PathBuf, Config) {
     let _g = serial();
     let root = world(tmp);
-    let text = format!(
-        r#"name = "fuzz"
-runs_dir = "{runs}"
-seed = 3
-[data]
-root = "{root}"
-train_blocks = [1]
-eval_blocks = [1]
-eval_splits = ["val_unseen"]
-max_instr_len = 40
-max_eval_episodes = 2
-[model]
-preset = "tiny"
-[model.duet]
-hidden_size = 32
-intermediate_size = 64
-[agent]
-max_action_len = 3
-[train]
-iterations = 2
-batch_size = 2
-eval_interval = 2
-log_every = 1
-"#,
-        runs = tmp.join("runs").display(),
-        root = root.display()
-    );
+    let text = tiny_duet_toml(&root, &tmp.join("runs"), "fuzz", 2);
     let cfg = Config::from_toml(&text, Path::new("fuzz.toml")).unwrap();
     train::run(&cfg, &RunOptions::default()).unwrap();
     (cfg.run_dir().join("checkpoints").join("latest"), cfg)

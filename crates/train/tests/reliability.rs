@@ -11,40 +11,12 @@ use std::process::Command;
 
 use train::{Config, RunOptions};
 
-fn text(root: &Path, runs: &Path, name: &str, iterations: u64) -> String {
-    format!(
-        r#"name = "{name}"
-runs_dir = "{runs}"
-seed = 5
-[data]
-root = "{root}"
-train_blocks = [1]
-eval_blocks = [1]
-eval_splits = ["val_unseen"]
-max_instr_len = 40
-max_eval_episodes = 2
-[model]
-preset = "tiny"
-[model.duet]
-hidden_size = 32
-intermediate_size = 64
-[agent]
-max_action_len = 4
-[train]
-iterations = {iterations}
-batch_size = 2
-eval_interval = 2
-log_every = 1
-[optim]
-lr = 1e-3
-"#,
-        runs = runs.display(),
-        root = root.display()
-    )
-}
-
 fn config(root: &Path, runs: &Path, name: &str, iterations: u64) -> Config {
-    Config::from_toml(&text(root, runs, name, iterations), Path::new("r.toml")).unwrap()
+    Config::from_toml(
+        &tiny_duet_toml(root, runs, name, iterations),
+        Path::new("r.toml"),
+    )
+    .unwrap()
 }
 
 #[test]
@@ -56,7 +28,11 @@ fn a_second_writer_exits_at_once_naming_the_directory_and_the_holder() {
     let _held = train::lock::RunLock::acquire(&run).unwrap();
     // the data root does not exist: the lock is checked before anything is read
     let cfg = tmp.path().join("busy.toml");
-    std::fs::write(&cfg, text(&tmp.path().join("nowhere"), &runs, "busy", 2)).unwrap();
+    std::fs::write(
+        &cfg,
+        tiny_duet_toml(&tmp.path().join("nowhere"), &runs, "busy", 2),
+    )
+    .unwrap();
     let t = std::time::Instant::now();
     let out = Command::new(env!("CARGO_BIN_EXE_train"))
         .args(["--no-progress", "--config"])
@@ -150,7 +126,7 @@ fn sigint_finishes_the_iteration_and_writes_a_resumable_checkpoint() {
     let root = world(tmp.path());
     let runs = tmp.path().join("runs");
     let cfg_file = tmp.path().join("long.toml");
-    std::fs::write(&cfg_file, text(&root, &runs, "long", 100_000)).unwrap();
+    std::fs::write(&cfg_file, tiny_duet_toml(&root, &runs, "long", 100_000)).unwrap();
     let child = Command::new(env!("CARGO_BIN_EXE_train"))
         .args(["--no-progress", "--config"])
         .arg(&cfg_file)

@@ -12,35 +12,8 @@ use train::Config;
 
 fn config(root: &Path, runs: &Path, tensorboard: bool) -> Config {
     let text = format!(
-        r#"name = "tb"
-runs_dir = "{runs}"
-seed = 2
-[data]
-root = "{root}"
-train_blocks = [1]
-eval_blocks = [1]
-eval_splits = ["val_unseen"]
-max_instr_len = 40
-max_eval_episodes = 3
-[model]
-preset = "tiny"
-[model.duet]
-hidden_size = 32
-intermediate_size = 64
-[agent]
-max_action_len = 5
-[train]
-iterations = 4
-batch_size = 2
-eval_interval = 2
-log_every = 1
-[optim]
-lr = 1e-3
-[log]
-tensorboard = {tensorboard}
-"#,
-        runs = runs.display(),
-        root = root.display()
+        "{}\n[log]\ntensorboard = {tensorboard}\n",
+        tiny_duet_toml(root, runs, "tb", 4)
     );
     Config::from_toml(&text, Path::new("test.toml")).expect("config")
 }

@@ -48,3 +48,37 @@ pub fn stop_after(n: u64) -> train::RunOptions {
         ..Default::default()
     }
 }
+
+/// The config of a small tiny-DUET run on the synthetic world under `root` (evaluation on
+/// val_unseen Block-1 every 2 iterations).
+pub fn tiny_duet_toml(root: &Path, runs: &Path, name: &str, iterations: u64) -> String {
+    format!(
+        r#"name = "{name}"
+runs_dir = "{runs}"
+seed = 5
+[data]
+root = "{root}"
+train_blocks = [1]
+eval_blocks = [1]
+eval_splits = ["val_unseen"]
+max_instr_len = 40
+max_eval_episodes = 2
+[model]
+preset = "tiny"
+[model.duet]
+hidden_size = 32
+intermediate_size = 64
+[agent]
+max_action_len = 4
+[train]
+iterations = {iterations}
+batch_size = 2
+eval_interval = 2
+log_every = 1
+[optim]
+lr = 1e-3
+"#,
+        runs = runs.display(),
+        root = root.display()
+    )
+}
