@@ -15,29 +15,34 @@ fn xtask(args: &[&str]) -> std::process::Output {
         .expect("run xtask")
 }
 
-#[test]
-fn uno_visual_runs_end_to_end_and_resumes() {
-    let tmp = tempfile::tempdir().unwrap();
-    let root = tmp.path().join("world");
-    obvln_synth::generate(&obvln_synth::SynthConfig::small(2), &root).unwrap();
-    let out = tmp.path().join("visual");
-    let args = [
-        "uno-visual",
+/// `<command> --data-dir ROOT --views synthetic --out OUT --vit tiny --vit-dim 16 --limit 2`.
+fn synthetic_args<'a>(command: &[&'a str], root: &'a str, out: &'a str) -> Vec<&'a str> {
+    let mut args = command.to_vec();
+    args.extend([
         "--data-dir",
-        root.to_str().unwrap(),
+        root,
         "--views",
         "synthetic",
         "--out",
-        out.to_str().unwrap(),
-        "--fidelity",
-        "fixed",
+        out,
         "--vit",
         "tiny",
         "--vit-dim",
         "16",
         "--limit",
         "2",
-    ];
+    ]);
+    args
+}
+
+#[test]
+fn uno_visual_runs_end_to_end_and_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("world");
+    obvln_synth::generate(&obvln_synth::SynthConfig::small(2), &root).unwrap();
+    let out = tmp.path().join("visual");
+    let (root_s, out_s) = (root.to_str().unwrap(), out.to_str().unwrap());
+    let args = synthetic_args(&["uno-visual", "--fidelity", "fixed"], root_s, out_s);
     let o = xtask(&args);
     let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{text}");
@@ -46,7 +51,7 @@ fn uno_visual_runs_end_to_end_and_resumes() {
     assert_eq!((store.len(), InpaintStore::dim(&store)), (2, 16));
     let h5 = tmp.path().join("inpaint_features.hdf5");
     #[allow(unused_mut)]
-    let mut again = args.to_vec();
+    let mut again = args.clone();
     #[cfg(feature = "hdf5")]
     again.extend(["--hdf5", h5.to_str().unwrap()]);
     let o = xtask(&again);
@@ -70,22 +75,11 @@ fn features_extract_writes_a_views_store() {
     let root = tmp.path().join("world");
     obvln_synth::generate(&obvln_synth::SynthConfig::small(2), &root).unwrap();
     let out = tmp.path().join("views.safetensors");
-    let o = xtask(&[
-        "features",
-        "extract",
-        "--data-dir",
+    let o = xtask(&synthetic_args(
+        &["features", "extract"],
         root.to_str().unwrap(),
-        "--views",
-        "synthetic",
-        "--out",
         out.to_str().unwrap(),
-        "--vit",
-        "tiny",
-        "--vit-dim",
-        "16",
-        "--limit",
-        "2",
-    ]);
+    ));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let store = SafetensorsFeatureStore::open(&out).unwrap();
     assert_eq!(store.len(), 2);
