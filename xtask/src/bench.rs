@@ -96,6 +96,7 @@ pub fn report(
     implementation: &str,
     device: &str,
     preset: &str,
+    precision: obvln_vlnbert::Precision,
     batch: usize,
     steps: usize,
     mut times: Vec<f64>,
@@ -106,6 +107,6 @@ pub fn report(
         _ => ("null".into(), "null".into()),
     };
     println!(
-        "{{\"impl\": \"{implementation}\", \"device\": \"{device}\", \"preset\": \"{preset}\", \"batch\": {batch}, \"steps\": {steps}, \"median_s\": {median}, \"min_s\": {min}, \"times_s\": {times:?}}}"
+        "{{\"impl\": \"{implementation}\", \"device\": \"{device}\", \"preset\": \"{preset}\", \"precision\": \"{precision}\", \"batch\": {batch}, \"steps\": {steps}, \"median_s\": {median}, \"min_s\": {min}, \"times_s\": {times:?}}}"
     );
 }

@@ -32,6 +32,9 @@ pub struct BenchDuetArgs {
     /// Model size: `base` (official R2R) or `tiny`.
     #[arg(long, default_value = "base")]
     pub preset: String,
+    /// `fp32` or `bf16` (matmuls and attention products in bf16, the rest fp32).
+    #[arg(long, default_value = "fp32")]
+    pub precision: obvln_vlnbert::Precision,
 }
 
 const LT: usize = 44;
@@ -171,7 +174,9 @@ pub fn run(a: BenchDuetArgs) -> Result<()> {
     let mut times = Vec::new();
     for i in 0..a.warmup + a.iters {
         let mut phases = crate::bench::Phases::start();
-        let loss = rollout_loss(&model, &cfg, a.batch, a.steps, &device)?;
+        let loss = obvln_vlnbert::autocast(a.precision, || {
+            rollout_loss(&model, &cfg, a.batch, a.steps, &device)
+        })?;
         let value: f32 = loss.clone().into_scalar();
         phases.forward_done();
         let grads = GradientsParams::from_grads(loss.backward(), &model);
@@ -188,6 +193,7 @@ pub fn run(a: BenchDuetArgs) -> Result<()> {
         "obvln-duet",
         &a.device.to_string(),
         &a.preset.clone(),
+        a.precision,
         a.batch,
         a.steps,
         times,

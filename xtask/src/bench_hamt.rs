@@ -44,6 +44,9 @@ pub struct BenchHamtArgs {
     pub iters: usize,
     #[arg(long, value_enum, default_value = "base")]
     pub preset: HamtPreset,
+    /// `fp32` or `bf16` (matmuls and attention products in bf16, the rest fp32).
+    #[arg(long, default_value = "fp32")]
+    pub precision: obvln_vlnbert::Precision,
 }
 
 /// Text length (`max_instr_len` of run_r2r.sh).
@@ -283,8 +286,11 @@ pub fn run(a: BenchHamtArgs) -> Result<()> {
             episode(&cfg, a.batch, a.steps, 2 * i as u64 + 1, &device),
         );
         let mut phases = crate::bench::Phases::start();
-        let ml = teacher_rollout(&model, &ep_tf, &device)?;
-        let rl = sampled_rollout(&model, &critic, &ep_sample, i as u64 * 7919, &device)?;
+        let (ml, rl) = obvln_vlnbert::autocast(a.precision, || -> Result<_> {
+            let ml = teacher_rollout(&model, &ep_tf, &device)?;
+            let rl = sampled_rollout(&model, &critic, &ep_sample, i as u64 * 7919, &device)?;
+            Ok((ml, rl))
+        })?;
         let loss = ml.mul_scalar(ML_WEIGHT / a.batch as f64) + rl;
         let value: f32 = loss.clone().into_scalar();
         phases.forward_done();
@@ -306,6 +312,7 @@ pub fn run(a: BenchHamtArgs) -> Result<()> {
         "obvln-hamt",
         &a.device.to_string(),
         &format!("{:?}", a.preset),
+        a.precision,
         a.batch,
         a.steps,
         times,

@@ -207,6 +207,7 @@ pub fn run_demo_one(a: DemoRunArgs) -> Result<()> {
         submit: None,
         device: a.device,
         max_episodes: 0,
+        batch: None,
         random_walk: false,
     })?;
     println!("{} done in {:.0} s", cfg.name, t.elapsed().as_secs_f64());

@@ -49,6 +49,10 @@ pub struct EvalArgs {
     /// Evaluate at most this many episodes per split/set (0 = config value).
     #[arg(long, default_value_t = 0)]
     pub max_episodes: usize,
+    /// Episodes per evaluation batch (default: the config's `train.eval_batch_size`, else
+    /// 4 × `train.batch_size`).
+    #[arg(long)]
+    pub batch: Option<usize>,
     /// Add a first row: the random-walk baseline (as many random moves as the instruction's
     /// path has hops) on the same episodes.
     #[arg(long)]
@@ -217,6 +221,10 @@ fn eval_target(t: &mut Target, args: &EvalArgs) -> Result<train::eval::Evaluatio
     if let Some(d) = &args.device {
         t.cfg.device = *d;
     }
+    if let Some(b) = args.batch {
+        anyhow::ensure!(b > 0, "--batch: must be ≥ 1");
+        t.cfg.train.eval_batch_size = Some(b);
+    }
     // the weights come from `t.weights`: the pretrained start of training is not needed
     t.cfg.model.checkpoint.clear();
     t.cfg.model.require_checkpoint = false;
@@ -236,9 +244,18 @@ fn eval_target(t: &mut Target, args: &EvalArgs) -> Result<train::eval::Evaluatio
     };
     let model = train::build_model(&t.cfg, &mcfg, &device, weights)
         .with_context(|| format!("{}: {}", t.label, t.weights.display()))?;
-    Ok(train::eval::evaluate_with_predictions(
-        &model, &data, &t.cfg, &device, true,
-    )?)
+    let started = std::time::Instant::now();
+    let ev = train::eval::evaluate_with_predictions(&model, &data, &t.cfg, &device, true)?;
+    let seconds = started.elapsed().as_secs_f64();
+    let episodes: usize = ev.predictions.values().map(Vec::len).sum();
+    println!(
+        "{}: {episodes} episodes in {seconds:.1} s ({:.1} episodes/s, batch {}, {})",
+        t.label,
+        episodes as f64 / seconds.max(f64::MIN_POSITIVE),
+        t.cfg.train.eval_batch(),
+        t.cfg.device
+    );
+    Ok(ev)
 }
 
 /// Writes one file per split and set into `dir` (atomically; see [`EvalArgs::submit`]).
@@ -422,6 +439,7 @@ mod tests {
             submit: None,
             device: None,
             max_episodes: 0,
+            batch: None,
             random_walk: false,
         }
     }

@@ -7,12 +7,14 @@
 //!   tokens, teacher (`_teacher_action_r4r`), ObVLN virtual nodes.
 //! * [`hamt`]: the HAMT policy: observation tokens, one history token per move, teacher by step.
 //! * [`a2c`]: HAMT's shaped rewards, the per-step RL trace and the actor-critic loss.
+//! * [`timing`]: the model-call clock that splits a rollout's time into model and host work.
 
 pub mod a2c;
 pub mod duet;
 pub mod hamt;
 pub mod policy;
 pub mod rollout;
+pub mod timing;
 
 pub use a2c::{
     A2cSettings, Normalize, RlTrace, StepAction, a2c_loss, discounted_returns, step_reward,

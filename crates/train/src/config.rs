@@ -6,7 +6,7 @@ use obvln_agent::{ExpertGoal, GraphMode};
 use obvln_env::Fidelity;
 use serde::{Deserialize, Serialize};
 
-pub use obvln_vlnbert::DeviceSpec;
+pub use obvln_vlnbert::{DeviceSpec, Precision};
 
 use crate::sampling::Strategy;
 
@@ -339,6 +339,20 @@ pub struct TrainSection {
     pub iterations: u64,
     #[serde(default = "default_batch")]
     pub batch_size: usize,
+    /// Episodes per evaluation batch (greedy rollouts keep no graph for backward, so larger
+    /// batches are cheap); absent: [`EVAL_BATCH_FACTOR`] × `batch_size`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_batch_size: Option<usize>,
+    /// Data-parallel training: the devices that share each batch (`["tch-cuda:0",
+    /// "tch-cuda:1"]`; the first holds the model and the optimizer). Empty: the top-level
+    /// `device` alone. See [`crate::parallel`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub devices: Vec<DeviceSpec>,
+    /// `fp32` (default, the reference) or `bf16`: the models' matmuls and attention products in
+    /// bf16 during training and evaluation; weights, optimizer state, softmax, layer norm and
+    /// loss in fp32 ([`obvln_vlnbert::precision`]).
+    #[serde(default)]
+    pub precision: Precision,
     /// Evaluate and checkpoint every this many iterations (`log_every`).
     #[serde(default = "default_interval")]
     pub eval_interval: u64,
@@ -406,11 +420,37 @@ fn default_log_every() -> u64 {
     10
 }
 
+impl Config {
+    /// The training devices: `train.devices`, else the top-level `device`.
+    pub fn train_devices(&self) -> Vec<DeviceSpec> {
+        if self.train.devices.is_empty() {
+            vec![self.device]
+        } else {
+            self.train.devices.clone()
+        }
+    }
+}
+
+/// The evaluation batch when `train.eval_batch_size` is absent: this many training batches.
+pub const EVAL_BATCH_FACTOR: usize = 4;
+
+impl TrainSection {
+    /// Episodes per evaluation batch.
+    pub fn eval_batch(&self) -> usize {
+        self.eval_batch_size
+            .unwrap_or(EVAL_BATCH_FACTOR * self.batch_size)
+            .max(1)
+    }
+}
+
 impl Default for TrainSection {
     fn default() -> Self {
         Self {
             iterations: default_iters(),
             batch_size: default_batch(),
+            eval_batch_size: None,
+            devices: Vec::new(),
+            precision: Precision::Fp32,
             eval_interval: default_interval(),
             ml_weight: default_ml_weight(),
             algorithm: Algorithm::Dagger,
@@ -579,6 +619,35 @@ impl Config {
         }
         if self.train.batch_size == 0 {
             return bad("train.batch_size", "must be ≥ 1".into());
+        }
+        let devices = self.train_devices();
+        if devices.len() > 1 {
+            if hamt {
+                return bad(
+                    "train.devices",
+                    "data-parallel training covers DUET; HAMT's A2C loss normalises over the whole batch (use one device)".into(),
+                );
+            }
+            if devices.len() > self.train.batch_size {
+                return bad(
+                    "train.devices",
+                    format!(
+                        "{} devices for train.batch_size {}: every device needs at least one episode",
+                        devices.len(),
+                        self.train.batch_size
+                    ),
+                );
+            }
+            let flex = devices.iter().filter(|d| **d == DeviceSpec::Flex).count();
+            if flex != 0 && flex != devices.len() {
+                return bad(
+                    "train.devices",
+                    format!("{devices:?}: one backend for all devices (all flex or all libtorch)"),
+                );
+            }
+        }
+        if self.train.eval_batch_size == Some(0) {
+            return bad("train.eval_batch_size", "must be ≥ 1".into());
         }
         if self.train.eval_interval == 0 {
             return bad("train.eval_interval", "must be ≥ 1".into());
@@ -810,6 +879,21 @@ mod tests {
         assert!(e.contains("batch_sise"), "{e}");
         let e = parse("[train]\nbatch_size = 0\n").unwrap_err().to_string();
         assert!(e.contains("train.batch_size"), "{e}");
+        let e = parse("[train]\neval_batch_size = 0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("train.eval_batch_size"), "{e}");
+        let c = parse("[train]\nbatch_size = 6\n").unwrap();
+        assert_eq!(c.train.eval_batch(), 24);
+        let c = parse("[train]\nbatch_size = 6\neval_batch_size = 5\n").unwrap();
+        assert_eq!(c.train.eval_batch(), 5);
+        assert_eq!(parse("").unwrap().train.precision, Precision::Fp32);
+        let c = parse("[train]\nprecision = \"bf16\"\n").unwrap();
+        assert_eq!(c.train.precision, Precision::Bf16);
+        let e = parse("[train]\nprecision = \"fp16\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("precision") && e.contains("bf16"), "{e}");
         let e = Config::from_toml(&format!("device = \"gpu\"\n{MIN}"), Path::new("x.toml"))
             .unwrap_err()
             .to_string();
@@ -963,6 +1047,23 @@ mod tests {
         assert_eq!(c.sampling.alpha(0, 10000), 0.25);
         assert_eq!("tch-cuda:1".parse(), Ok(DeviceSpec::TchCuda(1)));
         assert_eq!("cpu".parse(), Ok(DeviceSpec::Flex));
+        let c = parse("[train]\ndevices = [\"cpu\", \"cpu\"]\n").unwrap();
+        assert_eq!(c.train_devices(), vec![DeviceSpec::Flex; 2]);
+        assert_eq!(parse("").unwrap().train_devices(), vec![DeviceSpec::Flex]);
+        let e = parse("[train]\nbatch_size = 1\ndevices = [\"cpu\", \"cpu\"]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("train.devices") && e.contains("at least one"),
+            "{e}"
+        );
+        let e = parse("[train]\ndevices = [\"cpu\", \"tch-cpu\"]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("train.devices") && e.contains("one backend"),
+            "{e}"
+        );
     }
 
     #[test]

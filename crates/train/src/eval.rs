@@ -239,7 +239,7 @@ pub fn trajectory_steps(env: &NavEnv, i: usize) -> Result<Vec<TrajectoryStep>> {
     Ok(out)
 }
 
-/// Greedy rollouts (no dropout) of a list of episodes in batches of `train.batch_size`: the
+/// Greedy rollouts (no dropout) of a list of episodes in batches of `train.eval_batch()`: the
 /// trajectories, and the metrics when `with_metrics` (episodes with ground truth).
 pub fn run_outcomes(
     model: &Navigator,
@@ -264,17 +264,19 @@ pub fn run_outcomes(
     } else {
         indicatif::ProgressBar::hidden()
     };
-    for chunk in episodes.chunks(cfg.train.batch_size.max(1)) {
-        let r = model.rollout(
-            &agent,
-            &mut env,
-            chunk.to_vec(),
-            Feedback::Argmax,
-            false,
-            false,
-            &mut rng,
-            device,
-        )?;
+    for chunk in episodes.chunks(cfg.train.eval_batch()) {
+        let r = obvln_vlnbert::autocast(cfg.train.precision, || {
+            model.rollout(
+                &agent,
+                &mut env,
+                chunk.to_vec(),
+                Feedback::Argmax,
+                false,
+                false,
+                &mut rng,
+                device,
+            )
+        })?;
         for (i, segs) in r.paths.iter().enumerate() {
             let ep = &chunk[i];
             let metrics = if with_metrics {

@@ -10,6 +10,7 @@ pub mod eval;
 pub mod interrupt;
 pub mod lock;
 pub mod navigator;
+pub mod parallel;
 pub mod params;
 pub mod sampling;
 pub mod tensorboard;
@@ -18,14 +19,15 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
-use obvln_agent::{A2cSettings, AgentConfig, Feedback, GraphMode, RolloutOutput};
+use obvln_agent::{A2cSettings, AgentConfig, Feedback, GraphMode};
 use obvln_duet::DuetConfig;
 use obvln_env::{EnvConfig, Episode, NavEnv, block_episode, r2r_episode};
 use obvln_hamt::HamtConfig;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
 use serde_json::json;
 
 pub use checkpoint::{BestKey, TrainState};
@@ -282,6 +284,41 @@ pub struct IterStats {
     pub alpha: f64,
     pub grad_norm: f64,
     pub entropy: f64,
+    pub times: IterTimes,
+}
+
+/// Where one iteration's wall time went, in seconds: the model's forward calls (the policies'
+/// [`obvln_agent::timing::model`] scopes, the losses and the NaN guard's read-back), backward
+/// (with collecting the gradients), the optimizer (clip and AdamW), and host work (drawing the
+/// batch, env stepping, graph map, feature reads, batching the model inputs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct IterTimes {
+    pub forward: f64,
+    pub backward: f64,
+    pub optimizer: f64,
+    pub host: f64,
+}
+
+impl IterTimes {
+    pub fn total(&self) -> f64 {
+        self.forward + self.backward + self.optimizer + self.host
+    }
+
+    fn add(&mut self, o: &IterTimes) {
+        self.forward += o.forward;
+        self.backward += o.backward;
+        self.optimizer += o.optimizer;
+        self.host += o.host;
+    }
+
+    fn scaled(&self, k: f64) -> IterTimes {
+        IterTimes {
+            forward: self.forward * k,
+            backward: self.backward * k,
+            optimizer: self.optimizer * k,
+            host: self.host * k,
+        }
+    }
 }
 
 /// The training run's mutable parts.
@@ -302,47 +339,27 @@ pub struct Trainer {
     pub orders: [OrderCache; 2],
     /// Test hook ([`RunOptions::inject_write_failure_at`]).
     pub inject_write_failure_at: Option<u64>,
+    /// The devices after the first of `train.devices` ([`parallel`]).
+    pub replicas: Vec<parallel::Replica>,
 }
 
 impl Trainer {
-    /// Draws the next training batch (R2R or augmentation, with the configured sampling strategy)
-    /// and runs one training rollout on it; returns the rollout and the batch's α.
-    fn rollout_new_batch(
-        &mut self,
-        use_aug: bool,
-        feedback: Feedback,
-        train_rl: bool,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<(RolloutOutput, f64)> {
+    /// Draws the next training batch of the whole run (R2R or augmentation, with the configured
+    /// sampling strategy); returns its episodes and α.
+    fn draw_batch(&mut self, use_aug: bool, rng: &mut ChaCha8Rng) -> (Vec<Episode>, f64) {
         let items = if use_aug {
             &self.data.aug
         } else {
             &self.data.train
         };
-        let (eps, alpha) = next_episodes(
+        next_episodes(
             items,
             &self.cfg,
             &mut self.state,
             use_aug,
             rng,
             &mut self.orders[use_aug as usize],
-        );
-        let env = if use_aug {
-            &mut self.aug_env
-        } else {
-            &mut self.env
-        };
-        let out = self.model.rollout(
-            &self.agent,
-            env,
-            eps,
-            feedback,
-            !train_rl,
-            train_rl,
-            rng,
-            &self.device,
-        )?;
-        Ok((out, alpha))
+        )
     }
 
     /// Writes a checkpoint directory (atomically); `with_optimizer` for resumable ones.
@@ -364,84 +381,127 @@ impl Trainer {
     /// <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/r2r/agent_base.py>, HAMT's
     /// `Seq2SeqCMTAgent.train` of
     /// <https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/r2r/agent_cmt.py>), top to
-    /// bottom: zero loss → teacher-forced rollout on a new batch (weight `ml_weight`) → sampled
-    /// rollout on another new batch (DUET dagger: its cross-entropy, weight 1; HAMT a2c: the
-    /// actor-critic loss) → NaN guard → one backward → grad-norm clip of the navigator → AdamW
-    /// step (HAMT: the navigator's and the critic's).
+    /// bottom: draw the teacher-forced batch (weight `ml_weight`) and the sampled batch (DUET
+    /// dagger: its cross-entropy, weight 1; HAMT a2c: the actor-critic loss) → on every device
+    /// its share of both ([`shard_step`]: rollouts, NaN guard, backward) → gradients summed on
+    /// device 0 → grad-norm clip of the navigator → AdamW step (HAMT: the navigator's and the
+    /// critic's). With one device this is the reference's iteration exactly.
     pub fn train_iteration(&mut self, inject_nan: bool) -> Result<IterStats> {
-        // a copy, so the rollouts below can borrow `self` mutably
+        // a copy, so the shards below can borrow `self` mutably
         let cfg = &self.cfg.clone();
         let it = self.state.step;
+        let started = Instant::now();
         // every random choice of this iteration comes from (seed, iteration): exact resume
         self.device.seed(mix(cfg.seed, it, 1));
         let mut rng = ChaCha8Rng::seed_from_u64(mix(cfg.seed, it, 2));
         let use_aug = !self.data.aug.is_empty() && it % 2 == 1;
-        let bsz = cfg.train.batch_size as f64;
-        let mut loss: Option<Tensor<1>> = None;
-        let mut add = |l: Option<Tensor<1>>, w: f64| {
-            if let Some(l) = l {
-                let l = l.mul_scalar(w);
-                loss = Some(match loss.take() {
-                    Some(acc) => acc + l,
-                    None => l,
-                });
-            }
-        };
-
-        // (a) teacher forcing
         let algorithm = cfg.train.algorithm;
         let teacher_weight = if algorithm == Algorithm::Imitation {
             1.0
         } else {
             cfg.train.ml_weight
         };
-        let mut alpha = 0.0;
-        if teacher_weight > 0.0 {
-            let (out, a) = self.rollout_new_batch(use_aug, Feedback::Teacher, false, &mut rng)?;
-            alpha = a;
-            add(out.ml_loss, teacher_weight / bsz);
-        }
 
-        // (b) sampling: DUET's cross-entropy, or HAMT's actor-critic loss
-        let mut entropy = 0.0;
+        // (a) the batches of the whole iteration (the teacher-forced rollout draws no random
+        // numbers, so drawing both first leaves every draw where the reference makes it)
+        let mut alpha = 0.0;
+        let mut teacher = None;
+        if teacher_weight > 0.0 {
+            let (eps, a) = self.draw_batch(use_aug, &mut rng);
+            (teacher, alpha) = (Some(eps), a);
+        }
+        let mut sample = None;
         if algorithm != Algorithm::Imitation {
-            let rl = algorithm == Algorithm::A2c;
-            let (out, a) = self.rollout_new_batch(use_aug, Feedback::Sample, rl, &mut rng)?;
-            alpha = a;
-            entropy = out.entropy;
-            match (&out.rl, &self.model) {
-                (Some(trace), Navigator::Hamt(p)) => {
-                    let settings = A2cSettings {
-                        gamma: cfg.train.gamma,
-                        entropy_weight: cfg.train.entropy_weight,
-                        normalize: cfg.train.rl_normalize,
-                    };
-                    let critic = |s: Tensor<2>| p.critic.forward(s);
-                    let rl_loss = obvln_agent::a2c_loss(trace, &critic, settings, &self.device)?;
-                    add(Some(rl_loss), 1.0);
-                }
-                _ => add(out.ml_loss, 1.0 / bsz),
+            let (eps, a) = self.draw_batch(use_aug, &mut rng);
+            (sample, alpha) = (Some(eps), a);
+        }
+        let drawn = started.elapsed().as_secs_f64();
+
+        // (b) every device: its share of both batches, its rollouts, loss and backward
+        let job = ShardJob {
+            cfg,
+            agent: &self.agent,
+            teacher_weight,
+            global_batch: cfg.train.batch_size as f64,
+            iteration: it,
+        };
+        let devices: Vec<Device> = std::iter::once(self.device.clone())
+            .chain(self.replicas.iter().map(|r| r.device.clone()))
+            .collect();
+        let copies: Vec<Navigator> = self
+            .replicas
+            .iter()
+            .map(|r| self.model.clone().fork(&r.device))
+            .collect();
+        let models = std::iter::once(&self.model).chain(copies.iter());
+        let envs = std::iter::once(if use_aug {
+            &mut self.aug_env
+        } else {
+            &mut self.env
+        })
+        .chain(
+            self.replicas
+                .iter_mut()
+                .map(|r| if use_aug { &mut r.aug_env } else { &mut r.env }),
+        );
+        let mut shard_rngs: Vec<ChaCha8Rng> = (1..devices.len() as u64)
+            .map(|k| ChaCha8Rng::seed_from_u64(mix(cfg.seed, it, 2 + k)))
+            .collect();
+        // device 0 continues the iteration's generator: one device is the reference exactly
+        let rngs = std::iter::once(&mut rng).chain(shard_rngs.iter_mut());
+        let ranges = parallel::shard_ranges(cfg.train.batch_size, devices.len());
+        let part = |eps: &Option<Vec<Episode>>, r: &std::ops::Range<usize>| {
+            eps.as_ref()
+                .map(|e| e[r.start.min(e.len())..r.end.min(e.len())].to_vec())
+        };
+        let shards: Vec<Shard> = models
+            .zip(envs)
+            .zip(rngs)
+            .zip(devices.iter())
+            .zip(&ranges)
+            .map(|((((model, env), rng), device), r)| Shard {
+                model,
+                device,
+                env,
+                rng,
+                teacher: part(&teacher, r),
+                sample: part(&sample, r),
+                inject_nan: inject_nan && r.start == 0,
+            })
+            .collect();
+        let concurrent = devices.len() > 1 && parallel::concurrent(&devices);
+        let outcomes: Vec<ShardOutcome> = if concurrent {
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = shards
+                    .into_iter()
+                    .map(|shard| scope.spawn(|| shard_step(shard, &job)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().expect("a shard thread panicked"))
+                    .collect::<Result<Vec<_>>>()
+            })?
+        } else {
+            shards
+                .into_iter()
+                .map(|shard| shard_step(shard, &job))
+                .collect::<Result<Vec<_>>>()?
+        };
+        let loss_value: f32 = outcomes.iter().map(|o| o.loss).sum();
+        let entropy: f64 = outcomes.iter().map(|o| o.entropy).sum();
+        let mut times = IterTimes::default();
+        for o in &outcomes {
+            if concurrent {
+                times.forward = times.forward.max(o.times.forward);
+                times.backward = times.backward.max(o.times.backward);
+                times.host = times.host.max(o.times.host);
+            } else {
+                times.add(&o.times);
             }
         }
+        let stepping = Instant::now();
 
-        // NaN guard before anything touches the weights
-        let Some(mut loss) = loss else {
-            return Err(TrainError::NoLoss { iteration: it });
-        };
-        if inject_nan {
-            loss = loss.mul_scalar(f32::NAN);
-        }
-        let loss_value: f32 = loss.clone().into_scalar();
-        if !loss_value.is_finite() {
-            return Err(TrainError::NonFinite {
-                what: "loss",
-                value: loss_value as f64,
-                iteration: it,
-            });
-        }
-
-        // backward, clip (the navigator only), step
-        let mut grads = loss.backward();
+        // (c) the gradients summed on device 0, clip (the navigator only), step
         let lr = cfg.optim.lr;
         let non_finite = |grad_norm: f64| TrainError::NonFinite {
             what: "gradient norm",
@@ -451,7 +511,14 @@ impl Trainer {
         // `step` consumes the module; the clone shares the tensors
         let grad_norm = match &mut self.model {
             Navigator::Duet(m) => {
-                let mut g = GradientsParams::from_module(&mut grads, m);
+                let mut sum = GradientsAccumulator::new();
+                for o in outcomes {
+                    let ShardGrads::Duet(g) = o.grads else {
+                        unreachable!("every shard runs the same model")
+                    };
+                    parallel::reduce_into(&mut sum, m, g, &self.device);
+                }
+                let mut g = sum.grads();
                 let grad_norm = clip_grad_norm(m, &mut g, cfg.optim.clip_norm);
                 if !grad_norm.is_finite() {
                     return Err(non_finite(grad_norm));
@@ -460,8 +527,14 @@ impl Trainer {
                 grad_norm
             }
             Navigator::Hamt(p) => {
-                let mut g = GradientsParams::from_module(&mut grads, &p.model);
-                let gc = GradientsParams::from_module(&mut grads, &p.critic);
+                // one device (the config refuses several for HAMT)
+                let Some(ShardOutcome {
+                    grads: ShardGrads::Hamt(mut g, gc),
+                    ..
+                }) = outcomes.into_iter().next()
+                else {
+                    unreachable!("every shard runs the same model")
+                };
                 let grad_norm = clip_grad_norm(&p.model, &mut g, cfg.optim.clip_norm);
                 if !grad_norm.is_finite() {
                     return Err(non_finite(grad_norm));
@@ -471,14 +544,181 @@ impl Trainer {
                 grad_norm
             }
         };
+        // the step is lazy on asynchronous backends: wait for it, so its time is counted here
+        let _ = self.device.sync();
+        times.optimizer = stepping.elapsed().as_secs_f64();
+        times.host += drawn;
         self.state.step += 1;
         Ok(IterStats {
             loss: loss_value as f64,
             alpha,
             grad_norm,
             entropy,
+            times,
         })
     }
+}
+
+/// What every shard of an iteration shares.
+struct ShardJob<'a> {
+    cfg: &'a Config,
+    agent: &'a AgentConfig,
+    teacher_weight: f64,
+    /// The whole iteration's batch size: every shard's loss is divided by it, so the shards'
+    /// gradients add up to the whole batch's.
+    global_batch: f64,
+    iteration: u64,
+}
+
+/// One device's share of an iteration: its copy of the model, its env, its episodes.
+struct Shard<'a> {
+    model: &'a Navigator,
+    device: &'a Device,
+    env: &'a mut NavEnv,
+    rng: &'a mut ChaCha8Rng,
+    teacher: Option<Vec<Episode>>,
+    sample: Option<Vec<Episode>>,
+    /// Test hook ([`RunOptions::inject_nan_at`]), on the first shard.
+    inject_nan: bool,
+}
+
+/// The gradients of a shard, on its device.
+enum ShardGrads {
+    Duet(GradientsParams),
+    Hamt(GradientsParams, GradientsParams),
+}
+
+struct ShardOutcome {
+    loss: f32,
+    grads: ShardGrads,
+    /// The shard's policy entropy weighted by its share of the batch.
+    entropy: f64,
+    times: IterTimes,
+}
+
+/// A shard's teacher-forced and sampled rollouts: their weighted loss (`None` without either) and
+/// the policy entropy weighted by the shard's share of the batch.
+fn shard_forward(
+    model: &Navigator,
+    device: &Device,
+    env: &mut NavEnv,
+    rng: &mut ChaCha8Rng,
+    teacher: Option<Vec<Episode>>,
+    sample: Option<Vec<Episode>>,
+    job: &ShardJob,
+) -> Result<(Option<Tensor<1>>, f64)> {
+    let (cfg, bsz) = (job.cfg, job.global_batch);
+    let mut loss: Option<Tensor<1>> = None;
+    let mut add = |l: Option<Tensor<1>>, w: f64| {
+        if let Some(l) = l {
+            let l = l.mul_scalar(w);
+            loss = Some(match loss.take() {
+                Some(acc) => acc + l,
+                None => l,
+            });
+        }
+    };
+
+    // teacher forcing
+    if let Some(eps) = teacher {
+        let out = model.rollout(
+            job.agent,
+            env,
+            eps,
+            Feedback::Teacher,
+            true,
+            false,
+            rng,
+            device,
+        )?;
+        add(out.ml_loss, job.teacher_weight / bsz);
+    }
+
+    // sampling: DUET's cross-entropy, or HAMT's actor-critic loss
+    let mut entropy = 0.0;
+    if let Some(eps) = sample {
+        let share = eps.len() as f64 / bsz;
+        let rl = cfg.train.algorithm == Algorithm::A2c;
+        let out = model.rollout(job.agent, env, eps, Feedback::Sample, !rl, rl, rng, device)?;
+        entropy = out.entropy * share;
+        match (&out.rl, model) {
+            (Some(trace), Navigator::Hamt(p)) => {
+                let settings = A2cSettings {
+                    gamma: cfg.train.gamma,
+                    entropy_weight: cfg.train.entropy_weight,
+                    normalize: cfg.train.rl_normalize,
+                };
+                let critic = |s: Tensor<2>| p.critic.forward(s);
+                let rl_loss = obvln_agent::timing::model(device, || {
+                    obvln_agent::a2c_loss(trace, &critic, settings, device)
+                })?;
+                add(Some(rl_loss), 1.0);
+            }
+            _ => add(out.ml_loss, 1.0 / bsz),
+        }
+    }
+    Ok((loss, entropy))
+}
+
+/// A shard's rollouts (teacher-forced, then sampled), loss, NaN guard and backward.
+fn shard_step(shard: Shard, job: &ShardJob) -> Result<ShardOutcome> {
+    let Shard {
+        model,
+        device,
+        env,
+        rng,
+        teacher,
+        sample,
+        inject_nan,
+    } = shard;
+    let (cfg, it) = (job.cfg, job.iteration);
+    let started = Instant::now();
+    let _ = obvln_agent::timing::take_model_time();
+    // the forward at the configured precision; backward follows the recorded casts
+    let (loss, entropy) = obvln_vlnbert::autocast(cfg.train.precision, || {
+        shard_forward(model, device, env, rng, teacher, sample, job)
+    })?;
+    let rollouts_done = Instant::now();
+    let model_time = obvln_agent::timing::take_model_time().as_secs_f64();
+
+    // NaN guard before anything touches the weights
+    let Some(mut loss) = loss else {
+        return Err(TrainError::NoLoss { iteration: it });
+    };
+    if inject_nan {
+        loss = loss.mul_scalar(f32::NAN);
+    }
+    let loss_value: f32 = loss.clone().into_scalar();
+    let forward_done = Instant::now();
+    if !loss_value.is_finite() {
+        return Err(TrainError::NonFinite {
+            what: "loss",
+            value: loss_value as f64,
+            iteration: it,
+        });
+    }
+
+    let mut grads = loss.backward();
+    let grads = match model {
+        Navigator::Duet(m) => ShardGrads::Duet(GradientsParams::from_module(&mut grads, m)),
+        Navigator::Hamt(p) => ShardGrads::Hamt(
+            GradientsParams::from_module(&mut grads, &p.model),
+            GradientsParams::from_module(&mut grads, &p.critic),
+        ),
+    };
+    let done = Instant::now();
+    let loss_read = (forward_done - rollouts_done).as_secs_f64();
+    Ok(ShardOutcome {
+        loss: loss_value,
+        grads,
+        entropy,
+        times: IterTimes {
+            forward: model_time + loss_read,
+            backward: (done - forward_done).as_secs_f64(),
+            optimizer: 0.0,
+            host: ((rollouts_done - started).as_secs_f64() - model_time).max(0.0),
+        },
+    })
 }
 
 /// Appends one JSON line to `metrics.jsonl`.
@@ -590,14 +830,34 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
             ),
         });
     }
-    let device = cfg
-        .device
-        .device()
-        .map_err(|e| TrainError::Device {
-            device: cfg.device.to_string(),
-            problem: e.to_string(),
-        })?
-        .autodiff();
+    let autodiff = |spec: DeviceSpec| {
+        spec.device()
+            .map(Device::autodiff)
+            .map_err(|e| TrainError::Device {
+                device: spec.to_string(),
+                problem: e.to_string(),
+            })
+    };
+    let devices = cfg.train_devices();
+    let device = autodiff(devices[0])?;
+    let new_env = || {
+        NavEnv::new(
+            data.world.clone(),
+            data.features.clone(),
+            data.inpaint.clone(),
+            env_config(cfg, true),
+        )
+    };
+    let replicas = devices[1..]
+        .iter()
+        .map(|&spec| {
+            Ok(parallel::Replica {
+                device: autodiff(spec)?,
+                env: new_env(),
+                aug_env: new_env(),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mcfg = model_config(cfg, data.vocab_size, data.features.dim());
     let paths = RunPaths::new(cfg);
     let mut model = build_model(cfg, &mcfg, &device, Weights::Config)?;
@@ -630,18 +890,7 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
         truncate_metrics(&paths.metrics, state.step)?;
         tracing::info!(step = state.step, "resumed from {}", dir.display());
     }
-    let env = NavEnv::new(
-        data.world.clone(),
-        data.features.clone(),
-        data.inpaint.clone(),
-        env_config(cfg, true),
-    );
-    let aug_env = NavEnv::new(
-        data.world.clone(),
-        data.features.clone(),
-        data.inpaint.clone(),
-        env_config(cfg, true),
-    );
+    let (env, aug_env) = (new_env(), new_env());
     Ok(Trainer {
         agent: agent_config(cfg),
         cfg: cfg.clone(),
@@ -655,6 +904,7 @@ pub fn setup(cfg: &Config, resume: bool) -> Result<Trainer> {
         model_config: mcfg,
         orders: Default::default(),
         inject_write_failure_at: None,
+        replicas,
     })
 }
 
@@ -685,8 +935,11 @@ fn eval_and_checkpoint(
             unseen.iter().sum::<f64>() / unseen.len() as f64,
         ));
     }
+    let seconds = t0.elapsed().as_secs_f64();
+    let episodes: usize = results.values().map(|m| m.episodes).sum();
     log.log(
-        &json!({"iter": tr.state.step, "eval": results, "eval_seconds": t0.elapsed().as_secs_f64(),
+        &json!({"iter": tr.state.step, "eval": results, "eval_seconds": seconds,
+                "episodes_per_second": episodes as f64 / seconds.max(f64::MIN_POSITIVE),
                 "rss_mib": obvln_io::resident_memory_mib()}),
     )?;
     for (k, m) in &results {
@@ -741,6 +994,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
     };
     pb.set_position(tr.state.step);
     let (mut loss_sum, mut n_loss) = (0.0, 0u64);
+    let mut times = IterTimes::default();
     let t0 = Instant::now();
     let mut since_log = Instant::now();
     while tr.state.step < end {
@@ -749,16 +1003,21 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<TrainState> {
             .train_iteration(opts.inject_nan_at == Some(it))
             .inspect_err(|_| pb.abandon())?;
         loss_sum += s.loss;
+        times.add(&s.times);
         n_loss += 1;
         pb.set_message(format!("loss {:.3} α {:.2}", s.loss, s.alpha));
         pb.inc(1);
         let step = tr.state.step;
         if step % cfg.train.log_every == 0 || step == end {
+            let per_iter = times.scaled(1.0 / n_loss.max(1) as f64);
             log.log(
                 &json!({"iter": step, "loss": loss_sum / n_loss as f64, "alpha": s.alpha, "grad_norm": s.grad_norm,
                         "entropy": s.entropy, "seconds": t0.elapsed().as_secs_f64(),
-                        "iter_seconds": since_log.elapsed().as_secs_f64() / n_loss.max(1) as f64}),
+                        "iter_seconds": since_log.elapsed().as_secs_f64() / n_loss.max(1) as f64,
+                        "time": per_iter,
+                        "host_fraction": per_iter.host / per_iter.total().max(f64::MIN_POSITIVE)}),
             )?;
+            times = IterTimes::default();
             tracing::debug!(
                 iter = step,
                 loss = loss_sum / n_loss as f64,

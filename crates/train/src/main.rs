@@ -22,6 +22,10 @@ struct Cli {
     /// Override `device` (cpu, tch-cpu, tch-cuda:N).
     #[arg(long)]
     device: Option<train::DeviceSpec>,
+    /// Override `train.devices`: data-parallel training over these devices, comma-separated
+    /// (`tch-cuda:0,tch-cuda:1`); the first holds the model, the optimizer and the evaluation.
+    #[arg(long, value_delimiter = ',')]
+    devices: Vec<train::DeviceSpec>,
     /// Override `train.iterations`.
     #[arg(long)]
     iterations: Option<u64>,
@@ -63,6 +67,9 @@ fn main() -> Result<()> {
     let mut cfg = train::Config::load(&config)?;
     if let Some(d) = cli.device {
         cfg.device = d;
+    }
+    if !cli.devices.is_empty() {
+        cfg.train.devices = cli.devices;
     }
     if let Some(n) = cli.iterations {
         cfg.train.iterations = n;

@@ -158,6 +158,14 @@ impl Navigator {
         }
     }
 
+    /// The model with its parameters on `device` (same parameter ids).
+    pub fn fork(self, device: &Device) -> Self {
+        match self {
+            Self::Duet(m) => Self::Duet(m.fork(device)),
+            Self::Hamt(p) => Self::Hamt(p.fork(device)),
+        }
+    }
+
     /// The model without autodiff (evaluation).
     pub fn valid(&self) -> Self {
         match self {

@@ -65,29 +65,60 @@ fn resume_continues_exactly() {
     let b = train_lines(&split.run_dir());
     assert_eq!(a.len(), 6);
     assert_eq!(a, b, "resumed run differs from the uninterrupted one");
-    let eval_a: Vec<String> = std::fs::read_to_string(full.run_dir().join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .filter(|l| l.contains("\"eval\""))
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            v.as_object_mut().unwrap().remove("eval_seconds");
-            v.as_object_mut().unwrap().remove("rss_mib");
-            v.to_string()
-        })
-        .collect();
-    let eval_b: Vec<String> = std::fs::read_to_string(split.run_dir().join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .filter(|l| l.contains("\"eval\""))
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            v.as_object_mut().unwrap().remove("eval_seconds");
-            v.as_object_mut().unwrap().remove("rss_mib");
-            v.to_string()
-        })
-        .collect();
+    let (eval_a, eval_b) = (
+        lines_with(&full.run_dir(), "eval"),
+        lines_with(&split.run_dir(), "eval"),
+    );
+    assert_eq!(eval_a.len(), 2);
     assert_eq!(eval_a, eval_b);
+}
+
+/// Every training line splits its iteration time into forward, backward, optimizer and host
+/// work; every evaluation line reports its throughput.
+#[test]
+fn metrics_split_the_iteration_time() {
+    let _g = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let root = world(tmp.path());
+    let runs = tmp.path().join("runs");
+    let cfg = config(&root, &runs, "timed", "");
+    train::run(&cfg, &RunOptions::default()).unwrap();
+    let lines = metric_lines(&cfg.run_dir());
+    let train: Vec<_> = lines.iter().filter(|v| v.get("loss").is_some()).collect();
+    assert_eq!(train.len(), 6);
+    for v in train {
+        let part = |k: &str| {
+            v["time"][k]
+                .as_f64()
+                .unwrap_or_else(|| panic!("time.{k} in {v}"))
+        };
+        let (f, b, o, h) = (
+            part("forward"),
+            part("backward"),
+            part("optimizer"),
+            part("host"),
+        );
+        assert!(f > 0.0 && b > 0.0 && o > 0.0 && h > 0.0, "{v}");
+        // the parts are measured inside the iteration: they cannot exceed its wall time
+        let iter = v["iter_seconds"].as_f64().unwrap();
+        assert!(f + b + o + h <= iter * 1.001 + 1e-4, "{v}");
+        let frac = v["host_fraction"].as_f64().unwrap();
+        assert!((frac - h / (f + b + o + h)).abs() < 1e-9, "{v}");
+    }
+    let evals: Vec<_> = lines.iter().filter(|v| v.get("eval").is_some()).collect();
+    assert_eq!(evals.len(), 2);
+    for v in evals {
+        let eps: u64 = v["eval"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|m| m["episodes"].as_u64().unwrap())
+            .sum();
+        assert!(eps > 0, "{v}");
+        let rate = v["episodes_per_second"].as_f64().unwrap();
+        let expected = eps as f64 / v["eval_seconds"].as_f64().unwrap();
+        assert!((rate - expected).abs() <= 1e-9 * expected, "{v}");
+    }
 }
 
 #[test]

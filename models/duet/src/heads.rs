@@ -4,6 +4,7 @@ use burn::module::Module;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
+use obvln_vlnbert::precision;
 
 use crate::DuetConfig;
 use obvln_vlnbert::init;
@@ -38,6 +39,6 @@ impl ClsPrediction {
     /// `[.., in]` → `[.., 1]`.
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
         let n = &self.net;
-        n.l3.forward(n.l2.forward(relu(n.l0.forward(x))))
+        precision::linear(&n.l3, n.l2.forward(relu(precision::linear(&n.l0, x))))
     }
 }

@@ -4,6 +4,7 @@
 use burn::module::Module;
 use burn::nn::{Dropout, Embedding, LayerNorm, Linear};
 use burn::tensor::{Bool, Device, Int, Tensor};
+use obvln_vlnbert::precision;
 
 use crate::DuetConfig;
 use crate::pano_encoder::TransformerEncoder;
@@ -50,10 +51,10 @@ impl ImageEmbeddings {
     ) -> Tensor<3> {
         let img = self
             .img_layer_norm
-            .forward(self.img_linear.forward(view_img_fts));
+            .forward(precision::linear(&self.img_linear, view_img_fts));
         let loc = self
             .loc_layer_norm
-            .forward(self.loc_linear.forward(loc_fts));
+            .forward(precision::linear(&self.loc_linear, loc_fts));
         let nav = self.nav_type_embedding.forward(nav_types);
         let x = self.layer_norm.forward(img + loc + nav + type_row);
         let x = self.dropout.forward(x);

@@ -3,6 +3,7 @@
 use burn::module::Module;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Tensor};
+use obvln_vlnbert::precision;
 
 use crate::DuetConfig;
 use crate::lxrt::CrossmodalEncoder;
@@ -24,7 +25,7 @@ impl PosEmbeddings {
     }
 
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        self.l1.forward(self.l0.forward(x))
+        self.l1.forward(precision::linear(&self.l0, x))
     }
 }
 

@@ -6,6 +6,7 @@ use burn::module::{Module, Param};
 use burn::nn::{Dropout, LayerNorm, Linear};
 use burn::tensor::activation::softmax;
 use burn::tensor::{Bool, Device, Tensor};
+use obvln_vlnbert::precision;
 
 use crate::DuetConfig;
 use obvln_vlnbert::{gelu, init};
@@ -44,7 +45,7 @@ impl MultiheadAttention {
         let hd = d / h;
         let w = self.in_proj_weight.val();
         let bias = self.in_proj_bias.val();
-        let proj = burn::tensor::module::linear(x, w.transpose(), Some(bias));
+        let proj = precision::linear_tensor(x, w.transpose(), Some(bias));
         let split = |i: usize| {
             proj.clone()
                 .narrow(2, i * d, d)
@@ -54,14 +55,16 @@ impl MultiheadAttention {
         let q = split(0).mul_scalar(1.0 / (hd as f64).sqrt());
         let k = split(1);
         let v = split(2);
-        let mut scores = q.matmul(k.swap_dims(2, 3));
+        let mut scores = precision::matmul(q, k.swap_dims(2, 3));
         if let Some(m) = key_padding_mask {
             let m4 = m.unsqueeze_dims::<4>(&[1, 2]).expand([b, h, l, l]);
             scores = scores.mask_fill(m4, f32::NEG_INFINITY);
         }
         let probs = self.dropout.forward(softmax(scores, 3));
-        let ctx = probs.matmul(v).swap_dims(1, 2).reshape([b, l, d]);
-        self.out_proj.forward(ctx)
+        let ctx = precision::matmul(probs, v)
+            .swap_dims(1, 2)
+            .reshape([b, l, d]);
+        precision::linear(&self.out_proj, ctx)
     }
 }
 
@@ -99,8 +102,8 @@ impl TransformerEncoderLayer {
             .self_attn
             .forward(self.norm1.forward(x.clone()), key_padding_mask);
         let x = x + self.dropout1.forward(a);
-        let f = self.linear1.forward(self.norm2.forward(x.clone()));
-        let f = self.linear2.forward(self.dropout.forward(gelu(f)));
+        let f = precision::linear(&self.linear1, self.norm2.forward(x.clone()));
+        let f = precision::linear(&self.linear2, self.dropout.forward(gelu(f)));
         x + self.dropout2.forward(f)
     }
 }

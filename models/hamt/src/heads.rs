@@ -7,6 +7,7 @@ use burn::nn::{Dropout, LayerNorm, Linear};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 use obvln_vlnbert::init;
+use obvln_vlnbert::precision;
 
 use crate::HamtConfig;
 
@@ -42,7 +43,10 @@ impl NextActionPrediction {
     /// `[.., D]` → `[.., 1]`.
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
         let n = &self.net;
-        n.l4.forward(n.l3.forward(n.l2.forward(relu(n.l0.forward(x)))))
+        precision::linear(
+            &n.l4,
+            n.l3.forward(n.l2.forward(relu(precision::linear(&n.l0, x)))),
+        )
     }
 }
 
@@ -77,7 +81,7 @@ impl Critic {
     /// `[B, D]` states → `[B]` values.
     pub fn forward(&self, states: Tensor<2>) -> Tensor<1> {
         let n = &self.state2value;
-        let v = n.l3.forward(n.l2.forward(relu(n.l0.forward(states))));
+        let v = precision::linear(&n.l3, n.l2.forward(relu(precision::linear(&n.l0, states))));
         let [b, _] = v.dims();
         v.reshape([b])
     }

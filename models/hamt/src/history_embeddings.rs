@@ -5,6 +5,7 @@
 use burn::module::{Module, Param};
 use burn::nn::{Dropout, Embedding, LayerNorm, Linear};
 use burn::tensor::{Device, Tensor};
+use obvln_vlnbert::precision;
 use obvln_vlnbert::{BertEncoder, BertEncoderConfig, init};
 
 use crate::HamtConfig;
@@ -81,10 +82,10 @@ impl HistoryEmbeddings {
         let pos = self.position_embeddings.weight.val().narrow(0, step, 1);
         let mut e = self
             .img_layer_norm
-            .forward(self.img_linear.forward(img_feats))
+            .forward(precision::linear(&self.img_linear, img_feats))
             + self
                 .ang_layer_norm
-                .forward(self.ang_linear.forward(ang_feats))
+                .forward(precision::linear(&self.ang_linear, ang_feats))
             + pos
             + self.type_row();
         if let (Some(il), Some(iln), Some(al), Some(aln), Some(enc), Some((pano_img, pano_ang))) = (
@@ -95,7 +96,8 @@ impl HistoryEmbeddings {
             &self.pano_encoder,
             pano,
         ) {
-            let p = iln.forward(il.forward(pano_img)) + aln.forward(al.forward(pano_ang));
+            let p = iln.forward(precision::linear(il, pano_img))
+                + aln.forward(precision::linear(al, pano_ang));
             let p = enc.forward(self.dropout.forward(p), None);
             let [b, _, d] = p.dims();
             e = e + p.mean_dim(1).reshape([b, d]);

@@ -6,6 +6,7 @@ use burn::module::Module;
 use burn::nn::{Dropout, Embedding, LayerNorm, Linear};
 use burn::tensor::{Device, Int, Tensor};
 use obvln_vlnbert::init;
+use obvln_vlnbert::precision;
 
 use crate::HamtConfig;
 
@@ -47,10 +48,10 @@ impl ImageEmbeddings {
     ) -> Tensor<3> {
         let img = self
             .img_layer_norm
-            .forward(self.img_linear.forward(img_feats));
+            .forward(precision::linear(&self.img_linear, img_feats));
         let ang = self
             .ang_layer_norm
-            .forward(self.ang_linear.forward(ang_feats));
+            .forward(precision::linear(&self.ang_linear, ang_feats));
         let nav = self.nav_type_embedding.forward(nav_types);
         self.dropout
             .forward(self.layer_norm.forward(img + ang + type_row + nav))

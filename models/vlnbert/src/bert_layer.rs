@@ -15,6 +15,7 @@ use burn::tensor::{Device, Tensor};
 
 use crate::config::BertConfig;
 use crate::init;
+use crate::precision;
 
 /// Exact (erf) GELU, the official `gelu` / `F.gelu` (`hidden_act = "gelu"`), not the tanh
 /// approximation.
@@ -77,8 +78,8 @@ impl BertSelfAttention {
     /// Keys and values of `ctx`, split into heads: `[B, H, Lk, D/H]` each.
     pub fn context(&self, ctx: Tensor<3>) -> KeyValue {
         KeyValue {
-            key: self.heads(self.key.forward(ctx.clone())),
-            value: self.heads(self.value.forward(ctx)),
+            key: self.heads(precision::linear(&self.key, ctx.clone())),
+            value: self.heads(precision::linear(&self.value, ctx)),
         }
     }
 
@@ -86,14 +87,16 @@ impl BertSelfAttention {
     pub fn attend(&self, x: Tensor<3>, kv: KeyValue, mask: Option<Tensor<4>>) -> Tensor<3> {
         let [b, lq, d] = x.dims();
         let hd = d / self.num_heads;
-        let q = self.heads(self.query.forward(x));
+        let q = self.heads(precision::linear(&self.query, x));
         let (k, v) = (kv.key, kv.value);
-        let mut scores = q.matmul(k.swap_dims(2, 3)).div_scalar((hd as f64).sqrt());
+        let mut scores = precision::matmul(q, k.swap_dims(2, 3)).div_scalar((hd as f64).sqrt());
         if let Some(m) = mask {
             scores = scores + m;
         }
         let probs = self.dropout.forward(softmax(scores, 3));
-        probs.matmul(v).swap_dims(1, 2).reshape([b, lq, d])
+        precision::matmul(probs, v)
+            .swap_dims(1, 2)
+            .reshape([b, lq, d])
     }
 }
 
@@ -134,7 +137,7 @@ pub struct BertSelfOutput {
 
 impl BertSelfOutput {
     pub fn forward(&self, h: Tensor<3>, residual: Tensor<3>) -> Tensor<3> {
-        let h = self.dropout.forward(self.dense.forward(h));
+        let h = self.dropout.forward(precision::linear(&self.dense, h));
         self.LayerNorm.forward(h + residual)
     }
 }
@@ -199,7 +202,7 @@ pub struct BertIntermediate {
 
 impl BertIntermediate {
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        gelu(self.dense.forward(x))
+        gelu(precision::linear(&self.dense, x))
     }
 }
 

@@ -14,6 +14,7 @@ pub mod embeddings;
 pub mod init;
 #[cfg(feature = "parity")]
 pub mod parity;
+pub mod precision;
 pub mod weights;
 pub mod xattn;
 
@@ -27,6 +28,7 @@ pub use bert_layer::{
 pub use config::{BertConfig, ConfigJson};
 pub use device::{DeviceError, DeviceSpec, test_devices};
 pub use embeddings::{BertEmbeddings, BertEmbeddingsConfig};
+pub use precision::{Precision, autocast};
 pub use weights::{KeyRules, LoadReport, WeightsError};
 pub use xattn::{BertXAttention, BertXAttentionConfig};
 

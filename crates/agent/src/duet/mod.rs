@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::AgentError;
 use crate::policy::{Move, Policy, Scores, TeacherStep};
 use crate::rollout::Feedback;
+use crate::timing;
 use graph_map::{Embed, GraphMap, MapCandidate, SeenNode, UNREACHABLE};
 use panorama::PanoramaBatch;
 use teacher::{TeacherInput, teacher_action};
@@ -206,7 +207,7 @@ impl DuetPolicy<'_> {
     fn panorama(&self, pano: &PanoramaBatch) -> Result<PanoramaOutput, AgentError> {
         let (b, lp, dim) = (pano.batch, pano.max_len, pano.feature_dim);
         let device = &self.device;
-        Ok(self.model.panorama(PanoramaInput {
+        let input = PanoramaInput {
             view_img_fts: tensor3(pano.img_fts.clone(), [b, lp, dim], device),
             loc_fts: tensor3(pano.loc_fts.clone(), [b, lp, 7], device),
             nav_types: int2(
@@ -215,7 +216,8 @@ impl DuetPolicy<'_> {
                 device,
             ),
             view_lens: pano.lens.clone(),
-        })?)
+        };
+        Ok(timing::model(device, || self.model.panorama(input))?)
     }
 
     /// The map's node embeddings: the current node gets the panorama average, unvisited
@@ -432,11 +434,14 @@ impl Policy for DuetPolicy<'_> {
     fn encode_instructions(&self, eps: &[Episode]) -> Result<DuetInstructions, AgentError> {
         let (txt_ids, txt_masks) =
             crate::policy::instruction_batch(eps, self.config.max_instr_len, &self.device);
-        let txt_embeds = self.model.language(LanguageInput {
-            txt_ids,
-            txt_masks: txt_masks.clone(),
+        let (txt_embeds, text_context) = timing::model(&self.device, || {
+            let txt_embeds = self.model.language(LanguageInput {
+                txt_ids,
+                txt_masks: txt_masks.clone(),
+            });
+            let text_context = self.model.text_context(txt_embeds.clone());
+            (txt_embeds, text_context)
         });
-        let text_context = self.model.text_context(txt_embeds.clone());
         Ok(DuetInstructions {
             txt_embeds,
             txt_masks,
@@ -493,7 +498,7 @@ impl Policy for DuetPolicy<'_> {
             1,
         );
         let (lg, lv) = (global.lg, local.lv);
-        let nav = self.model.navigation(NavigationInput {
+        let input = NavigationInput {
             txt_embeds: instructions.txt_embeds.clone(),
             txt_masks: instructions.txt_masks.clone(),
             text_context: Some(instructions.text_context.clone()),
@@ -509,7 +514,8 @@ impl Policy for DuetPolicy<'_> {
             vp_masks: bool2(local.masks, [b, lv], device),
             vp_nav_masks: bool2(local.nav_masks, [b, lv], device),
             vp_cand_vpids: vp_cands,
-        })?;
+        };
+        let nav = timing::model(device, || self.model.navigation(input))?;
         let mut logits = nav.fused_logits;
         if self.masked() {
             logits = logits.mask_fill(

@@ -18,6 +18,7 @@ use obvln_vlnbert::init;
 use crate::AgentError;
 use crate::policy::{Move, Policy, Scores, TeacherStep};
 use crate::rollout::Feedback;
+use crate::timing;
 pub use tokens::{LeftNode, ObTokens, observation_tokens};
 
 /// HAMT's agent settings (`--max_instr_len`).
@@ -100,13 +101,14 @@ impl HamtPolicy<'_> {
                 pimg.extend_from_slice(&p.pano);
                 pang.extend(p.pano_angles.iter().flatten());
             }
-            let tok = self.model.history(HistoryInput::Step(HistoryStep {
+            let input = HistoryInput::Step(HistoryStep {
                 img_feats: float(img, [n, f], device),
                 ang_feats: float(ang, [n, 4], device),
                 pano_img_feats: Some(float(pimg, [n, views, f], device)),
                 pano_ang_feats: Some(float(pang, [n, views, 4], device)),
                 step,
-            }))?;
+            });
+            let tok = timing::model(device, || self.model.history(input))?;
             for (row, &i) in items.iter().enumerate() {
                 states[i].history.push(tok.clone().narrow(0, row, 1));
                 states[i].pending = None;
@@ -130,11 +132,15 @@ impl Policy for HamtPolicy<'_> {
         let b = eps.len();
         let (txt_ids, txt_masks) =
             crate::policy::instruction_batch(eps, self.config.max_instr_len, &self.device);
-        let txt_embeds = self.model.language(LanguageInput {
-            txt_ids,
-            txt_masks: txt_masks.clone(),
+        let (txt_embeds, global) = timing::model(&self.device, || {
+            let txt_embeds = self.model.language(LanguageInput {
+                txt_ids,
+                txt_masks: txt_masks.clone(),
+            });
+            let global = self.model.history(HistoryInput::Global { batch: b });
+            (txt_embeds, global)
         });
-        let global = self.model.history(HistoryInput::Global { batch: b })?;
+        let global = global?;
         Ok(HamtInstructions {
             txt_embeds,
             txt_masks,
@@ -195,7 +201,7 @@ impl Policy for HamtPolicy<'_> {
             })
             .collect();
         let hist_lens: Vec<usize> = states.iter().map(|s| 1 + s.history.len()).collect();
-        let out = self.model.visual(VisualInput {
+        let input = VisualInput {
             txt_embeds: ins.txt_embeds.clone(),
             txt_masks: ins.txt_masks.clone(),
             hist_embeds: Tensor::stack(rows, 0),
@@ -204,7 +210,8 @@ impl Policy for HamtPolicy<'_> {
             ob_ang_feats: float(ang, [b, n, 4], device),
             ob_nav_types: Tensor::<2, Int>::from_data(TensorData::new(nav, [b, n]), device),
             ob_masks: init::seq_masks(&lens, n, device),
-        })?;
+        };
+        let out = timing::model(device, || self.model.visual(input))?;
         Ok(Scores {
             logits: out.act_logits,
             states: Some(out.states),

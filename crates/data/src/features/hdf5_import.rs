@@ -86,7 +86,13 @@ pub fn import_in_process(
             problem: "dim must be positive".into(),
         });
     }
-    let file = hdf5::File::open(src).map_err(|e| h5(None, e))?;
+    // read-only, so no lock: a lock fails on the shared file systems such releases often live
+    // on (the usual HDF5_USE_FILE_LOCKING=FALSE), and in a forked importer while another
+    // thread's child still holds an inherited descriptor of the file
+    let file = hdf5::File::with_options()
+        .with_fapl(|p| p.file_locking(false))
+        .open(src)
+        .map_err(|e| h5(None, e))?;
     let mut keys = file.member_names().map_err(|e| h5(None, e))?;
     keys.sort();
 
@@ -264,6 +270,8 @@ mod isolated {
     use std::io::{Read, Write};
     use std::os::fd::FromRawFd;
     use std::path::Path;
+    use std::sync::Once;
+    use std::sync::atomic::{AtomicBool, Ordering};
 
     use serde::{Deserialize, Serialize};
 
@@ -386,6 +394,64 @@ mod isolated {
         }
     }
 
+    /// Set in a forked child only.
+    static IN_CHILD: AtomicBool = AtomicBool::new(false);
+
+    /// Installs (once, in the parent) a panic hook that is silent in a forked child and otherwise
+    /// the previous hook. The child must not install one itself: `set_hook` takes a process-wide
+    /// lock, and a lock that another thread of the parent held at the fork stays held forever in
+    /// the child.
+    fn quiet_child_panics() {
+        static INSTALL: Once = Once::new();
+        INSTALL.call_once(|| {
+            let previous = std::panic::take_hook();
+            std::panic::set_hook(Box::new(move |info| {
+                if !IN_CHILD.load(Ordering::Relaxed) {
+                    previous(info);
+                }
+            }));
+        });
+    }
+
+    /// The forked child of [`import`]: imports, sends the result through the pipe, exits.
+    fn child(fds: [i32; 2], src: &Path, out: &Path, opts: &ImportOptions) -> ! {
+        // Keep only stdio and the pipe's write end (moved to descriptor 3): the descriptors the
+        // other threads of the parent had open (their HDF5 files with their locks among them)
+        // must not live on in this process.
+        // SAFETY: descriptors of this process only; nothing in the child uses the closed ones.
+        let write_end = unsafe {
+            if fds[1] != 3 && libc::dup2(fds[1], 3) != 3 {
+                libc::_exit(2);
+            }
+            libc::close_range(4, libc::c_uint::MAX, 0);
+            3
+        };
+        // a panic inside the HDF5 bindings (e.g. a damaged header's absurd size) is reported
+        // through the pipe like any other error, silently (see `quiet_child_panics`)
+        IN_CHILD.store(true, Ordering::Relaxed);
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            import_in_process(src, out, opts)
+        }))
+        .unwrap_or_else(|payload| {
+            let why = payload
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
+            Err(FeatureError::Invalid {
+                file: src.display().to_string(),
+                problem: format!("the HDF5 reader failed on the damaged file ({why})"),
+            })
+        });
+        let message = serde_json::to_vec(&Wire::from(result)).unwrap_or_default();
+        // SAFETY: descriptor 3 is the open write end of the pipe, owned by this File from here on.
+        let mut pipe = unsafe { File::from_raw_fd(write_end) };
+        let code = i32::from(pipe.write_all(&message).is_err());
+        drop(pipe);
+        // SAFETY: leaves the child without running the parent's exit handlers or destructors.
+        unsafe { libc::_exit(code) };
+    }
+
     pub(super) fn import(
         src: &Path,
         out: &Path,
@@ -396,15 +462,25 @@ mod isolated {
             file: file.clone(),
             problem: format!("{what}: {}", std::io::Error::last_os_error()),
         };
+        quiet_child_panics();
         let mut fds = [0i32; 2];
         // SAFETY: `fds` has room for the two descriptors pipe(2) writes.
         if unsafe { libc::pipe(fds.as_mut_ptr()) } != 0 {
             return Err(os_error("pipe"));
         }
-        // Fork while holding the hdf5 crate's global lock, so that no other thread of this
-        // process is inside the library (or holds its lock) in the child's copy.
+        // Fork while holding the hdf5 crate's global (reentrant) lock, so that no other thread of
+        // this process is inside the library in the child's copy, and run the child entirely
+        // inside the lock: the child never releases it, because releasing a lock that another
+        // thread of the parent was waiting for would hand it to that thread, which does not
+        // exist in the child (the child would then wait for it forever at its next HDF5 call).
         // SAFETY: the child only runs the import, writes to the pipe and `_exit`s.
-        let pid = hdf5::sync::sync(|| unsafe { libc::fork() });
+        let pid = hdf5::sync::sync(|| {
+            let pid = unsafe { libc::fork() };
+            if pid == 0 {
+                child(fds, src, out, opts);
+            }
+            pid
+        });
         if pid < 0 {
             // SAFETY: both descriptors are ours and open.
             unsafe {
@@ -412,34 +488,6 @@ mod isolated {
                 libc::close(fds[1]);
             }
             return Err(os_error("fork"));
-        }
-        if pid == 0 {
-            // SAFETY: the read end is ours; the write end becomes the File below.
-            unsafe { libc::close(fds[0]) };
-            // a panic inside the HDF5 bindings (e.g. a damaged header's absurd size) is reported
-            // through the pipe like any other error
-            std::panic::set_hook(Box::new(|_| {}));
-            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                import_in_process(src, out, opts)
-            }))
-            .unwrap_or_else(|payload| {
-                let why = payload
-                    .downcast_ref::<String>()
-                    .cloned()
-                    .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
-                    .unwrap_or_default();
-                Err(FeatureError::Invalid {
-                    file: src.display().to_string(),
-                    problem: format!("the HDF5 reader failed on the damaged file ({why})"),
-                })
-            });
-            let message = serde_json::to_vec(&Wire::from(result)).unwrap_or_default();
-            // SAFETY: fds[1] is the open write end of the pipe, owned by this File from here on.
-            let mut pipe = unsafe { File::from_raw_fd(fds[1]) };
-            let code = i32::from(pipe.write_all(&message).is_err());
-            drop(pipe);
-            // SAFETY: leaves the child without running the parent's exit handlers or destructors.
-            unsafe { libc::_exit(code) };
         }
         // SAFETY: the write end belongs to the child now; fds[0] is owned by the File below.
         unsafe { libc::close(fds[1]) };
@@ -490,6 +538,14 @@ mod tests {
     use super::*;
     use crate::features::{FeatureStore, InpaintStore, SafetensorsFeatureStore};
 
+    /// HDF5 locks the files it opens; an importer forked by one test while another test has a
+    /// file open would inherit that descriptor (and its lock) until it closes it. One test at a
+    /// time.
+    fn serial() -> std::sync::MutexGuard<'static, ()> {
+        static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     /// Value of (key index k, view v, column c) in the test files.
     fn val(k: usize, v: usize, c: usize) -> f64 {
         k as f64 * 1000.0 + v as f64 + c as f64 * 0.001 + 1.0 / 3.0
@@ -512,6 +568,7 @@ mod tests {
 
     #[test]
     fn imports_views_keeping_first_dim_columns_as_f32() {
+        let _g = serial();
         let dir = tempfile::tempdir().unwrap();
         let src = dir.path().join("vit.hdf5");
         // Two panoramas, 36 × (8 + 5) like the 768 + 1000 layout.
@@ -543,6 +600,7 @@ mod tests {
 
     #[test]
     fn imports_inpaint_file() {
+        let _g = serial();
         let dir = tempfile::tempdir().unwrap();
         let src = dir.path().join("inpaint_features.hdf5");
         write_h5(&src, &[("S_12_a_b", 36, 6)]);
@@ -562,6 +620,7 @@ mod tests {
 
     #[test]
     fn inpaint_store_exports_to_the_release_hdf5_layout_and_imports_back() {
+        let _g = serial();
         use crate::features::{FeatureWriter, InpaintStore};
         let dir = tempfile::tempdir().unwrap();
         let src = dir.path().join("inpaint.safetensors");
@@ -577,31 +636,33 @@ mod tests {
         let store = SafetensorsFeatureStore::open(&src).unwrap();
         let h5 = dir.path().join("inpaint_features.hdf5");
         assert_eq!(export_inpaint_hdf5(&store, &h5).unwrap(), 3);
-        let f = hdf5::File::open(&h5).unwrap();
-        let ds = f.dataset("S1_12_b_a").unwrap();
-        assert_eq!(ds.shape(), vec![36, 5]);
-        assert_eq!(ds.dtype().unwrap().size(), 8, "float64");
-        let attr = |n: &str| {
-            ds.attr(n)
-                .unwrap()
-                .read_scalar::<hdf5::types::VarLenUnicode>()
-                .unwrap()
-                .to_string()
-        };
-        assert_eq!(
-            [
-                attr("scanId"),
-                attr("pathId"),
-                attr("edge_0"),
-                attr("edge_1")
-            ],
-            ["S1", "12", "b", "a"]
-        );
-        assert_eq!(
-            ds.attr("image_w").unwrap().read_scalar::<i64>().unwrap(),
-            640
-        );
-        drop(f);
+        {
+            // every handle of the file closed before the import opens it again
+            let f = hdf5::File::open(&h5).unwrap();
+            let ds = f.dataset("S1_12_b_a").unwrap();
+            assert_eq!(ds.shape(), vec![36, 5]);
+            assert_eq!(ds.dtype().unwrap().size(), 8, "float64");
+            let attr = |n: &str| {
+                ds.attr(n)
+                    .unwrap()
+                    .read_scalar::<hdf5::types::VarLenUnicode>()
+                    .unwrap()
+                    .to_string()
+            };
+            assert_eq!(
+                [
+                    attr("scanId"),
+                    attr("pathId"),
+                    attr("edge_0"),
+                    attr("edge_1")
+                ],
+                ["S1", "12", "b", "a"]
+            );
+            assert_eq!(
+                ds.attr("image_w").unwrap().read_scalar::<i64>().unwrap(),
+                640
+            );
+        }
         let back = dir.path().join("back.safetensors");
         let opts = ImportOptions {
             dim: 5,
@@ -637,6 +698,7 @@ mod tests {
     /// segfaults in `memcpy`: the import reports it as an error naming the file.
     #[test]
     fn a_file_that_crashes_libhdf5_is_an_error_naming_it() {
+        let _g = serial();
         let dir = tempfile::tempdir().unwrap();
         let src = dir.path().join("damaged.hdf5");
         let crash =
@@ -659,6 +721,7 @@ mod tests {
 
     #[test]
     fn non_finite_and_out_of_f32_range_values_are_errors_naming_the_key() {
+        let _g = serial();
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("o.safetensors");
         let opts = ImportOptions {
@@ -694,6 +757,7 @@ mod tests {
 
     #[test]
     fn wrong_shape_and_missing_keys_are_errors_without_output() {
+        let _g = serial();
         let dir = tempfile::tempdir().unwrap();
         let src = dir.path().join("bad.hdf5");
         write_h5(&src, &[("S_a", 36, 10), ("S_b", 35, 10)]);

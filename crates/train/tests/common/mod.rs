@@ -17,20 +17,45 @@ pub fn world(dir: &Path) -> PathBuf {
     root
 }
 
-/// The training lines of a run's `metrics.jsonl`, without their timings.
-pub fn train_lines(run_dir: &Path) -> Vec<serde_json::Value> {
+/// The keys of a `metrics.jsonl` line that hold wall-clock measurements.
+pub const TIMING_KEYS: [&str; 7] = [
+    "seconds",
+    "iter_seconds",
+    "time",
+    "host_fraction",
+    "eval_seconds",
+    "episodes_per_second",
+    "rss_mib",
+];
+
+/// Every line of a run's `metrics.jsonl`.
+pub fn metric_lines(run_dir: &Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(run_dir.join("metrics.jsonl"))
         .unwrap()
         .lines()
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
-        .filter(|v| v.get("loss").is_some())
+        .collect()
+}
+
+/// The lines of a run's `metrics.jsonl` that have `key` (`loss`: training, `eval`: evaluation),
+/// without their timings.
+pub fn lines_with(run_dir: &Path, key: &str) -> Vec<serde_json::Value> {
+    metric_lines(run_dir)
+        .into_iter()
+        .filter(|v| v.get(key).is_some())
         .map(|mut v| {
             let o = v.as_object_mut().unwrap();
-            o.remove("seconds");
-            o.remove("iter_seconds");
+            for k in TIMING_KEYS {
+                o.remove(k);
+            }
             v
         })
         .collect()
+}
+
+/// The training lines of a run's `metrics.jsonl`, without their timings.
+pub fn train_lines(run_dir: &Path) -> Vec<serde_json::Value> {
+    lines_with(run_dir, "loss")
 }
 
 /// `--resume`.
