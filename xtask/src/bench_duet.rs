@@ -8,7 +8,7 @@
 //! PyTorch script the note names, at equal shapes.
 
 use anyhow::Result;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Bool, Device, Distribution, Int, Tensor, TensorData};
 use clap::Args;
@@ -134,7 +134,8 @@ fn rollout_loss(
             gmap_pos_fts: rand3([b, lg, 7], device),
             gmap_masks: bool2(vec![true; b * lg], [b, lg], device),
             gmap_pair_dists: dists,
-            gmap_visited_masks: bool2(visited_mask, [b, lg], device),
+            gmap_visited_masks: bool2(visited_mask.clone(), [b, lg], device),
+            gmap_visited_host: Some(visited_mask),
             gmap_vpids: vec![ids; b],
             vp_img_embeds: vp_img,
             vp_pos_fts: rand3([b, LP + 1, 14], device),
@@ -170,7 +171,12 @@ pub fn run(a: BenchDuetArgs) -> Result<()> {
         other => anyhow::bail!("--preset {other:?}: expected base or tiny"),
     };
     let mut model = cfg.init(&device);
-    let mut optim = AdamWConfig::new().with_weight_decay(0.0).init();
+    let mut optim = train::optim::adamw(train::optim::AdamWSettings {
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-5,
+        weight_decay: 0.0,
+    });
     let mut times = Vec::new();
     for i in 0..a.warmup + a.iters {
         let mut phases = crate::bench::Phases::start();

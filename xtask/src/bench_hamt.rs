@@ -11,7 +11,7 @@
 //! ends early. The same iteration as the PyTorch script the README names, at equal shapes.
 
 use anyhow::Result;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Bool, Device, Distribution, Int, Tensor, TensorData};
 use clap::{Args, ValueEnum};
@@ -277,8 +277,18 @@ pub fn run(a: BenchHamtArgs) -> Result<()> {
     };
     let mut model = cfg.init(&device);
     let mut critic = cfg.init_critic(&device);
-    let mut optim = AdamWConfig::new().with_weight_decay(0.01).init();
-    let mut critic_optim = AdamWConfig::new().with_weight_decay(0.01).init();
+    let mut optim = train::optim::adamw(train::optim::AdamWSettings {
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-5,
+        weight_decay: 0.01,
+    });
+    let mut critic_optim = train::optim::adamw(train::optim::AdamWSettings {
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-5,
+        weight_decay: 0.01,
+    });
     let mut times = Vec::new();
     for i in 0..a.warmup + a.iters {
         let (ep_tf, ep_sample) = (

@@ -10,6 +10,7 @@ pub mod eval;
 pub mod interrupt;
 pub mod lock;
 pub mod navigator;
+pub mod optim;
 pub mod parallel;
 pub mod params;
 pub mod sampling;
@@ -19,7 +20,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 use obvln_agent::{A2cSettings, AgentConfig, Feedback, GraphMode};
 use obvln_duet::DuetConfig;
@@ -164,14 +165,14 @@ pub fn env_config(cfg: &Config, training: bool) -> EnvConfig {
 }
 
 /// The AdamW of DUET (`torch.optim.AdamW(params, lr)`; clipping is done globally, see
-/// [`clip_grad_norm`]).
+/// [`clip_grad_norm`]), fused on libtorch CPU ([`optim::FusedAdamW`]).
 pub fn optimizer(cfg: &Config) -> ModuleOptimizer {
-    AdamWConfig::new()
-        .with_beta_1(cfg.optim.beta1 as f32)
-        .with_beta_2(cfg.optim.beta2 as f32)
-        .with_epsilon(cfg.optim.eps as f32)
-        .with_weight_decay(cfg.optim.weight_decay as f32)
-        .init()
+    optim::adamw(optim::AdamWSettings {
+        beta1: cfg.optim.beta1,
+        beta2: cfg.optim.beta2,
+        eps: cfg.optim.eps,
+        weight_decay: cfg.optim.weight_decay,
+    })
 }
 
 /// Where the weights of [`build_model`] come from, after the seeded init.

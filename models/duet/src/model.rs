@@ -77,6 +77,9 @@ pub struct NavigationInput {
     pub gmap_pair_dists: Tensor<3>,
     /// `[B, Lg]` true = visited node.
     pub gmap_visited_masks: Tensor<2, Bool>,
+    /// The same mask on the host (row-major `[B, Lg]`) when the caller has it, which spares a
+    /// device→host read per step (the fused-logit plan is built on the host); `None`: read back.
+    pub gmap_visited_host: Option<Vec<bool>>,
     /// Per item, node id per map slot (index 0 = stop = `None`; may be shorter than Lg).
     pub gmap_vpids: Vec<Vec<Option<i64>>>,
     /// `[B, Lv, D]` = `[zeros; pano_embeds]`.
@@ -253,13 +256,23 @@ impl GlocalTextPathNavCMT {
             .mul(fuse_weights.neg().add_scalar(1.0))
             .mask_fill(input.vp_nav_masks.bool_not(), f32::NEG_INFINITY);
 
-        let visited: Vec<bool> = input
-            .gmap_visited_masks
-            .int()
-            .into_data()
-            .iter::<i64>()
-            .map(|v| v != 0)
-            .collect();
+        let visited: Vec<bool> = match input.gmap_visited_host {
+            Some(v) if v.len() == b * lg => v,
+            Some(v) => {
+                return Err(DuetError::Shape {
+                    what: "gmap_visited_host".into(),
+                    expected: format!("{} entries ([B, Lg] = [{b}, {lg}])", b * lg),
+                    got: v.len().to_string(),
+                });
+            }
+            None => input
+                .gmap_visited_masks
+                .int()
+                .into_data()
+                .iter::<i64>()
+                .map(|v| v != 0)
+                .collect(),
+        };
         let plan = FusePlan::new(&visited, lg, lv, &input.gmap_vpids, &input.vp_cand_vpids);
         let fused_logits = plan.apply(global_logits.clone(), local_logits.clone(), &device);
 

@@ -58,6 +58,7 @@ pub fn run_chain(
         gmap_masks: inp.bool2("gmap_masks", device)?,
         gmap_pair_dists: inp.float("gmap_pair_dists", device)?,
         gmap_visited_masks: inp.bool2("gmap_visited_masks", device)?,
+        gmap_visited_host: None,
         gmap_vpids: inp.id_lists("gmap_vpids")?,
         vp_img_embeds,
         vp_pos_fts: inp.float("vp_pos_fts", device)?,

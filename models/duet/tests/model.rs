@@ -247,6 +247,7 @@ fn navigation_masks_logits_as_the_reference() {
                 &device,
             ),
             gmap_visited_masks: bools(&visited, [b, lg]),
+            gmap_visited_host: None,
             gmap_vpids: vec![
                 vec![None, Some(0), Some(1), Some(2), Some(3)],
                 vec![None, Some(0), Some(1)],
@@ -262,12 +263,29 @@ fn navigation_masks_logits_as_the_reference() {
         let cached = model
             .navigation(NavigationInput {
                 text_context: Some(model.text_context(inp.txt_embeds.clone())),
-                ..inp
+                ..inp.clone()
             })
             .unwrap();
         let a: Vec<f32> = out.fused_logits.clone().into_data().iter::<f32>().collect();
         let b2: Vec<f32> = cached.fused_logits.into_data().iter::<f32>().collect();
         assert_eq!(a, b2, "{name}: cached text context");
+        // the visited mask given on the host builds the same fused logits
+        let host = model
+            .navigation(NavigationInput {
+                gmap_visited_host: Some(visited.to_vec()),
+                ..inp.clone()
+            })
+            .unwrap();
+        let b3: Vec<f32> = host.fused_logits.into_data().iter::<f32>().collect();
+        assert_eq!(a, b3, "{name}: host visited mask");
+        let e = model
+            .navigation(NavigationInput {
+                gmap_visited_host: Some(vec![false; 3]),
+                ..inp.clone()
+            })
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("gmap_visited_host"), "{e}");
         let g: Vec<f32> = out.global_logits.into_data().iter::<f32>().collect();
         for (i, v) in g.iter().enumerate() {
             assert_eq!(
