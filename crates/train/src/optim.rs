@@ -11,7 +11,7 @@
 //! format. Tensors that are not contiguous f32 libtorch CPU tensors (flex, CUDA) take burn's
 //! `AdamW` step.
 
-use burn::optim::{AdamW, AdamWConfig, AdamWState, AdaptiveMomentumState, LearningRate, Optimizer};
+use burn::optim::{AdamW, AdamWConfig, AdamWState, LearningRate, Optimizer};
 use burn::tensor::{Device, Tensor};
 
 /// `torch.optim.AdamW` hyper-parameters (double precision, as Python hands them to the
@@ -134,16 +134,6 @@ mod libtorch {
             .then_some(x)
     }
 
-    /// The slice behind a tensor from [`cpu_f32`].
-    ///
-    /// # Safety
-    /// The caller must hold no other reference to the tensor's memory while the slice lives.
-    unsafe fn slice_mut<'a>(x: &'a tch::Tensor) -> &'a mut [f32] {
-        let n = x.numel();
-        // SAFETY: a contiguous f32 CPU tensor of n elements (checked by `cpu_f32`)
-        unsafe { std::slice::from_raw_parts_mut(x.data_ptr() as *mut f32, n) }
-    }
-
     /// The fused in-place step when every tensor is a contiguous f32 libtorch CPU tensor.
     pub(super) fn try_step<const D: usize>(
         tensor: &Tensor<D>,
@@ -163,14 +153,16 @@ mod libtorch {
         if (0..4).any(|i| (i + 1..4).any(|j| distinct[i] == distinct[j])) {
             return None;
         }
-        // SAFETY: four distinct buffers of n floats; the parameter and the moments are this
-        // optimizer's to update (burn hands the step the parameter's values and the state)
+        let ptr = |x: &tch::Tensor| x.data_ptr() as *mut f32;
+        // SAFETY: four distinct contiguous f32 CPU buffers of n elements (checked above); the
+        // parameter and the moments are this optimizer's to update (burn hands the step the
+        // parameter's values and the state), and nothing reads them during the step
         unsafe {
             fused_step(
-                slice_mut(&p),
-                slice_mut(&m),
-                slice_mut(&v),
-                slice_mut(&g),
+                std::slice::from_raw_parts_mut(ptr(&p), n),
+                std::slice::from_raw_parts_mut(ptr(&m), n),
+                std::slice::from_raw_parts_mut(ptr(&v), n),
+                std::slice::from_raw_parts(ptr(&g), n),
                 lr,
                 step,
                 s,
@@ -194,13 +186,17 @@ impl Optimizer for FusedAdamW {
         {
             let momentum = match &state {
                 Some(s) => s.momentum.clone(),
-                None => AdaptiveMomentumState::new(0, tensor.zeros_like(), tensor.zeros_like()),
+                None => burn::optim::AdaptiveMomentumState::new(
+                    0,
+                    tensor.zeros_like(),
+                    tensor.zeros_like(),
+                ),
             };
             if momentum.max_moment_2.is_none() {
                 let step = momentum.time + 1;
                 let moments = (&momentum.moment_1, &momentum.moment_2);
                 if libtorch::try_step(&tensor, &grad, moments, lr, step, self.settings).is_some() {
-                    let momentum = AdaptiveMomentumState {
+                    let momentum = burn::optim::AdaptiveMomentumState {
                         time: step,
                         ..momentum
                     };
@@ -229,8 +225,8 @@ mod tests {
     /// burn's AdamW over three steps.
     #[cfg(feature = "tch")]
     #[test]
+    #[allow(deprecated)] // burn's libtorch backend
     fn fused_libtorch_step_matches_burns_adamw() {
-        use burn::module::Module;
         use burn::optim::GradientsParams;
         use burn::tensor::Distribution;
         let device = Device::libtorch().autodiff();
@@ -277,7 +273,6 @@ mod tests {
                 "the step moved the weights"
             );
             // in place: the same storage before and after
-            #[allow(deprecated)]
             if let (Ok(p0), Ok(p1)) = (
                 ptr_before,
                 a.weight
@@ -316,12 +311,9 @@ mod tests {
         for (k, g) in grads.iter().enumerate() {
             fused_step(&mut p, &mut m, &mut v, g, 0.1, k + 1, s);
         }
-        let expected = [
-            0.233_518_913_388_252_26_f32,
-            -0.807_063_817_977_905_3,
-            2.091_209_411_621_093_8,
-            -0.128_121_539_950_370_8,
-        ];
+        // torch printed 0.23351891338825226, -0.8070638179779053, 2.0912094116210938,
+        // -0.1281215399503708 (the f32 values, in double)
+        let expected = [0.233_518_91_f32, -0.807_063_8, 2.091_209_4, -0.128_121_54];
         let exp_avg = [0.0126_f32, -0.0372, -0.04, 0.273];
         let exp_avg_sq = [1.247_751_1e-5_f32, 1.399_100_4e-4, 1.249e-3, 2.697_300_7e-2];
         for i in 0..4 {

@@ -2,10 +2,10 @@
 //! per-thread setting that the model blocks read at every matmul. Inside [`autocast`] with
 //! [`Precision::Bf16`], [`linear`] and [`matmul`] round their operands to bf16 and return fp32;
 //! everything else — the fp32 master weights and the optimizer state, softmax / log-softmax,
-//! layer norm, GELU, the residual sums and the loss — stays fp32. A weight is rounded once per
-//! autocast region and the rounded copy reused by every call in it (autocast's weight cache), so
-//! a rollout of many steps pays for one conversion of each weight; its gradient flows back
-//! through the conversion to the fp32 parameter.
+//! layer norm, GELU, the residual sums and the loss — stays fp32. Without gradients (evaluation)
+//! a weight is rounded once per autocast region and the copy reused (autocast's weight cache);
+//! in training it is rounded at every call, so that every use's gradient reaches the fp32
+//! parameter through its own conversion and the uses are summed in fp32.
 
 use std::cell::{Cell, RefCell};
 use std::collections::HashMap;
@@ -81,12 +81,18 @@ pub fn current() -> Precision {
     CURRENT.with(Cell::get)
 }
 
-/// The bf16 copy of a weight, made once per autocast region.
+/// The bf16 copy of a weight: without gradients made once per autocast region; with gradients
+/// made at every call, so that each use's weight gradient is widened to fp32 before the uses are
+/// summed (a shared bf16 copy would sum a rollout's many contributions in bf16).
 fn bf16_weight(weight: &Param<Tensor<2>>) -> Tensor<2> {
+    let value = weight.val();
+    if value.is_require_grad() {
+        return value.cast(DType::BF16);
+    }
     WEIGHTS.with(|w| {
         w.borrow_mut()
             .entry(weight.id)
-            .or_insert_with(|| weight.val().cast(DType::BF16))
+            .or_insert_with(|| value.cast(DType::BF16))
             .clone()
     })
 }
