@@ -2,8 +2,10 @@
 //! used by `forward_panorama_per_step`.
 
 use burn::module::Module;
-use burn::nn::{Dropout, Embedding, LayerNorm, Linear};
+use burn::nn::{Dropout, Embedding, Linear};
 use burn::tensor::{Bool, Device, Int, Tensor};
+use obvln_vlnbert::LayerNorm;
+use obvln_vlnbert::fused;
 use obvln_vlnbert::precision;
 
 use crate::DuetConfig;
@@ -57,7 +59,7 @@ impl ImageEmbeddings {
             .forward(precision::linear(&self.loc_linear, loc_fts));
         let nav = self.nav_type_embedding.forward(nav_types);
         let x = self.layer_norm.forward(img + loc + nav + type_row);
-        let x = self.dropout.forward(x);
+        let x = fused::dropout(&self.dropout, x);
         match &self.pano_encoder {
             Some(enc) => enc.forward(x, Some(pano_masks.bool_not())),
             None => x,

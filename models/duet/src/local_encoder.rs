@@ -1,8 +1,9 @@
 //! `LocalVPEncoder` of <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py>.
 
 use burn::module::Module;
-use burn::nn::{LayerNorm, Linear};
+use burn::nn::Linear;
 use burn::tensor::{Device, Tensor};
+use obvln_vlnbert::LayerNorm;
 use obvln_vlnbert::precision;
 
 use crate::DuetConfig;

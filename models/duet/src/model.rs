@@ -1,6 +1,7 @@
 //! `GlocalTextPathNavCMT` and its three modes:
 //! <https://github.com/cshizhe/VLN-DUET/blob/93e8b23/map_nav_src/models/vilmodel.py>.
 
+use obvln_vlnbert::fused;
 use std::collections::{HashMap, HashSet};
 
 use burn::module::Module;
@@ -163,7 +164,7 @@ impl GlocalTextPathNavCMT {
         }
         let device = input.view_img_fts.device();
         let pano_masks = init::seq_masks(&input.view_lens, lp, &device);
-        let fts = self.feat_dropout.forward(input.view_img_fts);
+        let fts = fused::dropout(&self.feat_dropout, input.view_img_fts);
         let pano_embeds = self.img_embeddings.forward(
             fts,
             input.loc_fts,

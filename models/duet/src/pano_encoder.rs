@@ -3,9 +3,10 @@
 //! `torch.nn.MultiheadAttention` parameters kept packed (`in_proj_weight`, `in_proj_bias`).
 
 use burn::module::{Module, Param};
-use burn::nn::{Dropout, LayerNorm, Linear};
-use burn::tensor::activation::softmax;
+use burn::nn::{Dropout, Linear};
 use burn::tensor::{Bool, Device, Tensor};
+use obvln_vlnbert::LayerNorm;
+use obvln_vlnbert::fused;
 use obvln_vlnbert::precision;
 
 use crate::DuetConfig;
@@ -60,7 +61,7 @@ impl MultiheadAttention {
             let m4 = m.unsqueeze_dims::<4>(&[1, 2]).expand([b, h, l, l]);
             scores = scores.mask_fill(m4, f32::NEG_INFINITY);
         }
-        let probs = self.dropout.forward(softmax(scores, 3));
+        let probs = fused::dropout(&self.dropout, fused::softmax(scores, 3));
         let ctx = precision::matmul(probs, v)
             .swap_dims(1, 2)
             .reshape([b, l, d]);
@@ -101,10 +102,10 @@ impl TransformerEncoderLayer {
         let a = self
             .self_attn
             .forward(self.norm1.forward(x.clone()), key_padding_mask);
-        let x = x + self.dropout1.forward(a);
+        let x = x + fused::dropout(&self.dropout1, a);
         let f = precision::linear(&self.linear1, self.norm2.forward(x.clone()));
-        let f = precision::linear(&self.linear2, self.dropout.forward(gelu(f)));
-        x + self.dropout2.forward(f)
+        let f = precision::linear(&self.linear2, fused::dropout(&self.dropout, gelu(f)));
+        x + fused::dropout(&self.dropout2, f)
     }
 }
 

@@ -3,9 +3,10 @@
 //! of <https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/models/model_HAMT.py>.
 
 use burn::module::Module;
-use burn::nn::{Dropout, LayerNorm, Linear};
+use burn::nn::{Dropout, Linear};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
+use obvln_vlnbert::LayerNorm;
 use obvln_vlnbert::init;
 use obvln_vlnbert::precision;
 

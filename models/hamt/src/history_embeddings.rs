@@ -3,8 +3,10 @@
 //! history token and one token per step, with the panoramic branch (`hist_enc_pano`).
 
 use burn::module::{Module, Param};
-use burn::nn::{Dropout, Embedding, LayerNorm, Linear};
+use burn::nn::{Dropout, Embedding, Linear};
 use burn::tensor::{Device, Tensor};
+use obvln_vlnbert::LayerNorm;
+use obvln_vlnbert::fused;
 use obvln_vlnbert::precision;
 use obvln_vlnbert::{BertEncoder, BertEncoderConfig, init};
 
@@ -98,11 +100,11 @@ impl HistoryEmbeddings {
         ) {
             let p = iln.forward(precision::linear(il, pano_img))
                 + aln.forward(precision::linear(al, pano_ang));
-            let p = enc.forward(self.dropout.forward(p), None);
+            let p = enc.forward(fused::dropout(&self.dropout, p), None);
             let [b, _, d] = p.dims();
             e = e + p.mean_dim(1).reshape([b, d]);
         }
-        self.dropout.forward(self.layer_norm.forward(e))
+        fused::dropout(&self.dropout, self.layer_norm.forward(e))
     }
 
     /// True if the panoramic branch exists (`hist_enc_pano`).

@@ -3,8 +3,9 @@
 //! observation tokens (no panorama encoder, unlike DUET's class of the same name).
 
 use burn::module::Module;
-use burn::nn::{Dropout, Embedding, LayerNorm, Linear};
+use burn::nn::{Dropout, Embedding, Linear};
 use burn::tensor::{Device, Int, Tensor};
+use obvln_vlnbert::LayerNorm;
 use obvln_vlnbert::init;
 use obvln_vlnbert::precision;
 

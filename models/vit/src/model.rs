@@ -2,10 +2,11 @@ use std::path::Path;
 
 use burn::config::Config;
 use burn::module::{Module, Param};
+use burn::nn::Linear;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::{LayerNorm, Linear};
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
+use obvln_vlnbert::LayerNorm;
 use obvln_vlnbert::weights::{KeyRules, LoadReport, load_official};
 use obvln_vlnbert::{VlnBertError, init};
 

@@ -7,10 +7,11 @@
 //! (as the official `__init__`), so a seeded device gives the same weights every time.
 #![allow(non_snake_case)] // official module name `LayerNorm`
 
+use crate::LayerNorm;
+use crate::fused;
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{Dropout, LayerNorm, Linear};
-use burn::tensor::activation::softmax;
+use burn::nn::{Dropout, Linear};
 use burn::tensor::{Device, Tensor};
 
 use crate::config::BertConfig;
@@ -93,7 +94,7 @@ impl BertSelfAttention {
         if let Some(m) = mask {
             scores = scores + m;
         }
-        let probs = self.dropout.forward(softmax(scores, 3));
+        let probs = fused::dropout(&self.dropout, fused::softmax(scores, 3));
         precision::matmul(probs, v)
             .swap_dims(1, 2)
             .reshape([b, lq, d])
@@ -137,7 +138,7 @@ pub struct BertSelfOutput {
 
 impl BertSelfOutput {
     pub fn forward(&self, h: Tensor<3>, residual: Tensor<3>) -> Tensor<3> {
-        let h = self.dropout.forward(precision::linear(&self.dense, h));
+        let h = fused::dropout(&self.dropout, precision::linear(&self.dense, h));
         self.LayerNorm.forward(h + residual)
     }
 }

@@ -2,9 +2,11 @@
 //! (the same class in <https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/models/vilmodel_cmt.py>).
 #![allow(non_snake_case)] // official module name `LayerNorm`
 
+use crate::LayerNorm;
+use crate::fused;
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{Dropout, Embedding, LayerNorm};
+use burn::nn::{Dropout, Embedding};
 use burn::tensor::{Device, Int, Tensor};
 
 use crate::config::BertConfig;
@@ -69,7 +71,7 @@ impl BertEmbeddings {
             .token_type_embeddings
             .forward(Tensor::<2, Int>::zeros([b, l], &device));
         let e = self.LayerNorm.forward(words + pos + types);
-        self.dropout.forward(e)
+        fused::dropout(&self.dropout, e)
     }
 
     /// Row `t` of the token-type table as `[1, 1, D]` (DUET's panorama and HAMT's observation

@@ -3,7 +3,9 @@
 //! <https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/models/vilmodel_cmt.py>).
 
 use burn::module::Param;
-use burn::nn::{Dropout, DropoutConfig, Embedding, LayerNorm, LayerNormConfig, Linear};
+use burn::nn::{Dropout, DropoutConfig, Embedding, Linear};
+
+use crate::LayerNorm;
 use burn::tensor::{Device, Distribution, Tensor};
 
 /// `nn.Linear(d_in, d_out)`: weight ~ N(0, std²), bias 0 (burn layout: weight `[d_in, d_out]`).
@@ -28,7 +30,11 @@ pub fn torch_linear(d_in: usize, d_out: usize, device: &Device) -> Linear {
 
 /// `nn.LayerNorm(d, eps)`: weight 1, bias 0.
 pub fn layer_norm(d: usize, eps: f64, device: &Device) -> LayerNorm {
-    LayerNormConfig::new(d).with_epsilon(eps).init(device)
+    LayerNorm {
+        gamma: Param::from_tensor(Tensor::ones([d], device)),
+        beta: Some(Param::from_tensor(Tensor::zeros([d], device))),
+        epsilon: eps,
+    }
 }
 
 /// `nn.Embedding(n, d[, padding_idx])`: weight ~ N(0, std²), padding row 0.

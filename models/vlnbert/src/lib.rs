@@ -11,7 +11,9 @@ pub mod bert_layer;
 pub mod config;
 pub mod device;
 pub mod embeddings;
+pub mod fused;
 pub mod init;
+pub mod layer_norm;
 #[cfg(feature = "parity")]
 pub mod parity;
 pub mod precision;
@@ -28,6 +30,7 @@ pub use bert_layer::{
 pub use config::{BertConfig, ConfigJson};
 pub use device::{DeviceError, DeviceSpec, test_devices};
 pub use embeddings::{BertEmbeddings, BertEmbeddingsConfig};
+pub use layer_norm::LayerNorm;
 pub use precision::{Precision, autocast};
 pub use weights::{KeyRules, LoadReport, WeightsError};
 pub use xattn::{BertXAttention, BertXAttentionConfig};

@@ -1,0 +1,329 @@
+//! Layer norm, softmax and dropout as single autodiff operations on libtorch.
+//!
+//! burn 0.22.1's autodiff backend has no layer-norm, softmax or dropout operation of its own: it
+//! records them as the primitives their default implementations are made of (layer norm: mean,
+//! subtraction, product, mean, square root, division, product, sum; softmax: max, subtraction,
+//! exponential, sum, division; dropout: a Bernoulli draw and two products), each with its own
+//! backward. PyTorch runs each as one kernel forward and one backward. On a training device of
+//! libtorch (`Autodiff<LibTorch>`) the functions here do the same: the forward is ATen's
+//! (`native_layer_norm`, `_softmax`, `native_dropout`, the kernels `torch.nn.LayerNorm`,
+//! `torch.softmax` and `nn.Dropout` run), the backward one pass (`_softmax_backward_data`,
+//! `native_dropout_backward`, and for layer norm, whose backward tch does not bind, one pass
+//! over each row written out below). Every other device, dtype or autodiff mode
+//! takes burn's composition unchanged, so flex numbers do not move.
+
+use burn::nn::Dropout;
+use burn::tensor::{Distribution, Tensor};
+
+/// Whether `x` takes the single-operation path (an f32 tensor on a libtorch training device).
+#[cfg(feature = "tch")]
+pub fn is_fused<const D: usize>(x: &Tensor<D>) -> bool {
+    libtorch::primitive(x).is_some()
+}
+
+/// Whether `x` takes the single-operation path (never without feature `tch`).
+#[cfg(not(feature = "tch"))]
+pub fn is_fused<const D: usize>(_x: &Tensor<D>) -> bool {
+    false
+}
+
+/// `F.layer_norm(x, [d], gamma, beta, eps)` over the last dimension.
+pub fn layer_norm<const D: usize>(
+    x: Tensor<D>,
+    gamma: Tensor<1>,
+    beta: Option<Tensor<1>>,
+    eps: f64,
+) -> Tensor<D> {
+    #[cfg(feature = "tch")]
+    if let Some(y) = libtorch::layer_norm(&x, &gamma, beta.as_ref(), eps) {
+        return y;
+    }
+    burn::tensor::module::layer_norm(x, gamma, beta, eps)
+}
+
+/// `torch.softmax(x, dim)`.
+pub fn softmax<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
+    #[cfg(feature = "tch")]
+    if let Some(y) = libtorch::softmax(&x, dim) {
+        return y;
+    }
+    burn::tensor::activation::softmax(x, dim)
+}
+
+/// `nn.Dropout(p)(x)`: active only in training mode on an autodiff device (burn's rule).
+pub fn dropout<const D: usize>(layer: &Dropout, x: Tensor<D>) -> Tensor<D> {
+    if !layer.training.is_enabled() || !x.device().is_autodiff() || layer.prob == 0.0 {
+        return x;
+    }
+    #[cfg(feature = "tch")]
+    if let Some(y) = libtorch::dropout(&x, layer.prob) {
+        return y;
+    }
+    let keep = 1.0 - layer.prob;
+    let mask = x.random_like(Distribution::Bernoulli(keep));
+    (x * mask) * (1.0 / keep)
+}
+
+// burn marks its libtorch backend deprecated; it is the one this project trains on
+#[cfg(feature = "tch")]
+#[allow(deprecated)]
+mod libtorch {
+    use burn::backend::autodiff::checkpoint::base::Checkpointer;
+    use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+    use burn::backend::autodiff::grads::Gradients;
+    use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+    use burn::backend::libtorch::TchTensor;
+    use burn::backend::{Autodiff, LibTorch};
+    use burn::tensor::Tensor;
+
+    type Ad = Autodiff<LibTorch, NoCheckpointing>;
+    type AdTensor = <Ad as burn_backend::BackendTypes>::FloatTensorPrimitive;
+
+    /// The autodiff libtorch primitive of an f32 tensor, or `None` on any other device.
+    pub(super) fn primitive<const D: usize>(t: &Tensor<D>) -> Option<AdTensor> {
+        let p = t.clone().try_into_primitive::<Ad>().ok()?;
+        (p.primitive().tensor.kind() == tch::Kind::Float).then_some(p)
+    }
+
+    fn wrap<const D: usize>(t: AdTensor) -> Tensor<D> {
+        Tensor::from_primitive::<Ad>(t)
+    }
+
+    #[derive(Debug)]
+    struct LayerNormBackward;
+
+    /// Input, per-row mean and 1/σ (`native_layer_norm`'s), gamma.
+    type LayerNormState = (TchTensor, TchTensor, TchTensor, TchTensor);
+
+    impl Backward<LibTorch, 3> for LayerNormBackward {
+        type State = LayerNormState;
+
+        fn backward(
+            self,
+            ops: Ops<Self::State, 3>,
+            grads: &mut Gradients,
+            _checkpointer: &mut Checkpointer,
+        ) {
+            let (x, mean, rstd, gamma) = ops.state;
+            let dy = grads.consume::<LibTorch>(&ops.node);
+            let [px, pg, pb] = ops.parents;
+            let (dx, dgamma, dbeta) = super::layer_norm_backward::backward(
+                &dy.tensor,
+                &x.tensor,
+                &mean.tensor,
+                &rstd.tensor,
+                &gamma.tensor,
+            );
+            if let Some(p) = px {
+                grads.register::<LibTorch>(p.id, TchTensor::new(dx));
+            }
+            if let Some(p) = pg {
+                grads.register::<LibTorch>(p.id, TchTensor::new(dgamma));
+            }
+            if let Some(p) = pb {
+                grads.register::<LibTorch>(p.id, TchTensor::new(dbeta));
+            }
+        }
+    }
+
+    pub(super) fn layer_norm<const D: usize>(
+        x: &Tensor<D>,
+        gamma: &Tensor<1>,
+        beta: Option<&Tensor<1>>,
+        eps: f64,
+    ) -> Option<Tensor<D>> {
+        let (x, gamma, beta) = (primitive(x)?, primitive(gamma)?, primitive(beta?)?);
+        let d = *x.primitive().tensor.size().last()?;
+        let (out, mean, rstd) = x.primitive().tensor.native_layer_norm(
+            [d],
+            Some(&gamma.primitive().tensor),
+            Some(&beta.primitive().tensor),
+            eps,
+        );
+        let prep = LayerNormBackward
+            .prepare::<NoCheckpointing>([x.node(), gamma.node(), beta.node()])
+            .compute_bound()
+            .stateful();
+        let out = match prep {
+            OpsKind::Tracked(prep) => {
+                // the TchTensor clones share the storage count, so burn-tch's in-place
+                // reuse never overwrites a saved input
+                let state = (
+                    x.primitive().clone(),
+                    TchTensor::new(mean),
+                    TchTensor::new(rstd),
+                    gamma.primitive().clone(),
+                );
+                prep.finish(state, TchTensor::new(out))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(TchTensor::new(out)),
+        };
+        Some(wrap(out))
+    }
+
+    #[derive(Debug)]
+    struct SoftmaxBackward;
+
+    impl Backward<LibTorch, 1> for SoftmaxBackward {
+        /// The output and the dimension.
+        type State = (TchTensor, i64);
+
+        fn backward(
+            self,
+            ops: Ops<Self::State, 1>,
+            grads: &mut Gradients,
+            _checkpointer: &mut Checkpointer,
+        ) {
+            let (out, dim) = ops.state;
+            let dy = grads.consume::<LibTorch>(&ops.node);
+            let [parent] = ops.parents;
+            if let Some(p) = parent {
+                let dx = tch::Tensor::internal_softmax_backward_data(
+                    &dy.tensor,
+                    &out.tensor,
+                    dim,
+                    tch::Kind::Float,
+                );
+                grads.register::<LibTorch>(p.id, TchTensor::new(dx));
+            }
+        }
+    }
+
+    pub(super) fn softmax<const D: usize>(x: &Tensor<D>, dim: usize) -> Option<Tensor<D>> {
+        let x = primitive(x)?;
+        let out = x.primitive().tensor.internal_softmax(dim as i64, false);
+        let prep = SoftmaxBackward
+            .prepare::<NoCheckpointing>([x.node()])
+            .compute_bound()
+            .stateful();
+        let out = TchTensor::new(out);
+        let out = match prep {
+            OpsKind::Tracked(prep) => prep.finish((out.clone(), dim as i64), out),
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        };
+        Some(wrap(out))
+    }
+
+    #[derive(Debug)]
+    struct DropoutBackward;
+
+    impl Backward<LibTorch, 1> for DropoutBackward {
+        /// The kept-element mask and the scale 1/(1−p).
+        type State = (TchTensor, f64);
+
+        fn backward(
+            self,
+            ops: Ops<Self::State, 1>,
+            grads: &mut Gradients,
+            _checkpointer: &mut Checkpointer,
+        ) {
+            let (mask, scale) = ops.state;
+            let dy = grads.consume::<LibTorch>(&ops.node);
+            let [parent] = ops.parents;
+            if let Some(p) = parent {
+                let dx = tch::Tensor::native_dropout_backward(&dy.tensor, &mask.tensor, scale);
+                grads.register::<LibTorch>(p.id, TchTensor::new(dx));
+            }
+        }
+    }
+
+    pub(super) fn dropout<const D: usize>(x: &Tensor<D>, p: f64) -> Option<Tensor<D>> {
+        let x = primitive(x)?;
+        let (out, mask) = x.primitive().tensor.native_dropout(p, true);
+        let prep = DropoutBackward
+            .prepare::<NoCheckpointing>([x.node()])
+            .compute_bound()
+            .stateful();
+        let out = match prep {
+            OpsKind::Tracked(prep) => {
+                prep.finish((TchTensor::new(mask), 1.0 / (1.0 - p)), TchTensor::new(out))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(TchTensor::new(out)),
+        };
+        Some(wrap(out))
+    }
+}
+
+/// The layer-norm backward, algebraically that of ATen's CPU kernel
+/// (`LayerNormBackwardKernelImplInternal` of
+/// <https://github.com/pytorch/pytorch/blob/v2.9.0/aten/src/ATen/native/cpu/layer_norm_kernel.cpp>):
+/// per row, with x̂ = (x − μ)·rstd and g = dy·γ, `dx = rstd·(g − mean(g) − x̂·mean(g·x̂))`;
+/// `dγ = Σ_rows dy·x̂`, `dβ = Σ_rows dy`. The test compares it with libtorch's autograd.
+#[cfg(feature = "tch")]
+mod layer_norm_backward {
+    const LANES: usize = 8;
+
+    /// `(dx, dγ, dβ)` for f32 tensors on any device: one pass over the rows on the CPU, ATen
+    /// operations elsewhere. One thread: libtorch's OpenMP workers still spin from the previous operation,
+    /// and a second pool on the same cores would only fight them.
+    pub(super) fn backward(
+        dy: &tch::Tensor,
+        x: &tch::Tensor,
+        mean: &tch::Tensor,
+        rstd: &tch::Tensor,
+        gamma: &tch::Tensor,
+    ) -> (tch::Tensor, tch::Tensor, tch::Tensor) {
+        if x.device() != tch::Device::Cpu || gamma.numel() == 0 {
+            return with_aten(dy, x, mean, rstd, gamma);
+        }
+        let (dy, x) = (dy.contiguous(), x.contiguous());
+        let (mean, rstd, gamma) = (mean.contiguous(), rstd.contiguous(), gamma.contiguous());
+        let d = gamma.numel();
+        let n = x.numel() / d.max(1);
+        let dx = tch::Tensor::empty_like(&x);
+        let read = |t: &tch::Tensor, len: usize| {
+            // SAFETY: a contiguous f32 CPU tensor of `len` elements, alive for this call
+            unsafe { std::slice::from_raw_parts(t.data_ptr() as *const f32, len) }
+        };
+        let (dy_s, x_s) = (read(&dy, n * d), read(&x, n * d));
+        let (mean_s, rstd_s, gamma_s) = (read(&mean, n), read(&rstd, n), read(&gamma, d));
+        // SAFETY: `dx` was allocated above (contiguous f32, n·d elements) and only written here
+        let dx_s = unsafe { std::slice::from_raw_parts_mut(dx.data_ptr() as *mut f32, n * d) };
+        let (mut dgamma, mut dbeta) = (vec![0.0f32; d], vec![0.0f32; d]);
+        let inv_d = 1.0 / d as f32;
+        for (r, dx) in dx_s.chunks_exact_mut(d).enumerate() {
+            let (dy, x) = (&dy_s[r * d..(r + 1) * d], &x_s[r * d..(r + 1) * d]);
+            let (mu, s) = (mean_s[r], rstd_s[r]);
+            // eight partial sums, so the reductions vectorise
+            let (mut sum_g, mut sum_gx) = ([0.0f32; LANES], [0.0f32; LANES]);
+            for i in 0..d {
+                let xh = (x[i] - mu) * s;
+                let g = dy[i] * gamma_s[i];
+                sum_g[i % LANES] += g;
+                sum_gx[i % LANES] += g * xh;
+                dgamma[i] += dy[i] * xh;
+                dbeta[i] += dy[i];
+            }
+            let mean_g = sum_g.iter().sum::<f32>() * inv_d;
+            let mean_gx = sum_gx.iter().sum::<f32>() * inv_d;
+            for i in 0..d {
+                let xh = (x[i] - mu) * s;
+                dx[i] = s * (dy[i] * gamma_s[i] - mean_g - xh * mean_gx);
+            }
+        }
+        (
+            dx,
+            tch::Tensor::from_slice(&dgamma),
+            tch::Tensor::from_slice(&dbeta),
+        )
+    }
+
+    fn with_aten(
+        dy: &tch::Tensor,
+        x: &tch::Tensor,
+        mean: &tch::Tensor,
+        rstd: &tch::Tensor,
+        gamma: &tch::Tensor,
+    ) -> (tch::Tensor, tch::Tensor, tch::Tensor) {
+        let d = gamma.numel() as i64;
+        let dims: Vec<i64> = (0..x.dim() as i64 - 1).collect();
+        let xh = (x - mean) * rstd;
+        let g = dy * gamma;
+        let mean_g = g.mean_dim(-1, true, tch::Kind::Float);
+        let mean_gx = (&g * &xh).mean_dim(-1, true, tch::Kind::Float);
+        let dx = (g - mean_g - &xh * mean_gx) * rstd;
+        let dgamma = (dy * &xh).sum_dim_intlist(dims.as_slice(), false, tch::Kind::Float);
+        let dbeta = dy.sum_dim_intlist(dims.as_slice(), false, tch::Kind::Float);
+        (dx, dgamma.reshape([d]), dbeta.reshape([d]))
+    }
+}

@@ -1,0 +1,208 @@
+//! The fused layer norm, softmax and dropout (`obvln_vlnbert::fused`): on a libtorch training
+//! device, values and gradients against libtorch's own autograd (PyTorch's numbers) and against
+//! burn's composition; on flex, exactly burn's composition.
+
+use burn::nn::DropoutConfig;
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
+use obvln_vlnbert::fused;
+
+const SHAPE: [usize; 3] = [3, 7, 48];
+
+fn values<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
+    t.to_data().try_to_vec::<f32>().expect("f32 tensor")
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+/// Inputs from a fixed seed on the host, so every device sees the same numbers.
+fn host_inputs(device: &Device) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+    let host = Device::flex();
+    host.seed(7);
+    let n: usize = SHAPE.iter().product();
+    let d = SHAPE[2];
+    let r = |len: usize, lo: f64, hi: f64| {
+        values(&Tensor::<1>::random(
+            [len],
+            Distribution::Uniform(lo, hi),
+            &host,
+        ))
+    };
+    let _ = device;
+    (
+        r(n, -3.0, 3.0),
+        r(d, 0.5, 1.5),
+        r(d, -0.5, 0.5),
+        r(n, -1.0, 1.0),
+    )
+}
+
+fn tensor<const D: usize>(v: &[f32], shape: [usize; D], device: &Device) -> Tensor<D> {
+    Tensor::from_data(TensorData::new(v.to_vec(), shape), device)
+}
+
+/// `(y, dx, dgamma, dbeta)` of `sum(layer_norm(x) * w)` with `norm` on a training device.
+fn layer_norm_grads(
+    device: &Device,
+    norm: impl Fn(Tensor<3>, Tensor<1>, Tensor<1>) -> Tensor<3>,
+) -> [Vec<f32>; 4] {
+    let (x, g, b, w) = host_inputs(device);
+    let x = tensor(&x, SHAPE, device).require_grad();
+    let gamma = tensor(&g, [SHAPE[2]], device).require_grad();
+    let beta = tensor(&b, [SHAPE[2]], device).require_grad();
+    let y = norm(x.clone(), gamma.clone(), beta.clone());
+    let loss = (y.clone() * tensor(&w, SHAPE, device)).sum();
+    let grads = loss.backward();
+    let grad = |t: &Tensor<1>| values(&t.grad(&grads).expect("gradient"));
+    [
+        values(&y),
+        values(&x.grad(&grads).expect("gradient of x")),
+        grad(&gamma),
+        grad(&beta),
+    ]
+}
+
+#[cfg(feature = "tch")]
+mod libtorch {
+    use super::*;
+
+    fn device() -> Device {
+        #[allow(deprecated)]
+        Device::libtorch().autodiff()
+    }
+
+    /// The same loss through libtorch's autograd: `torch.nn.functional.layer_norm` and backward.
+    fn torch_layer_norm() -> [Vec<f32>; 4] {
+        let (x, g, b, w) = host_inputs(&device());
+        let shape: Vec<i64> = SHAPE.iter().map(|&s| s as i64).collect();
+        let x = tch::Tensor::from_slice(&x)
+            .reshape(&shape)
+            .set_requires_grad(true);
+        let gamma = tch::Tensor::from_slice(&g).set_requires_grad(true);
+        let beta = tch::Tensor::from_slice(&b).set_requires_grad(true);
+        let w = tch::Tensor::from_slice(&w).reshape(&shape);
+        let y = x.layer_norm([SHAPE[2] as i64], Some(&gamma), Some(&beta), 1e-12, true);
+        (&y * w).sum(tch::Kind::Float).backward();
+        let v = |t: &tch::Tensor| Vec::<f32>::try_from(t.flatten(0, -1)).expect("f32");
+        [v(&y), v(&x.grad()), v(&gamma.grad()), v(&beta.grad())]
+    }
+
+    #[test]
+    fn a_libtorch_training_tensor_takes_the_fused_path() {
+        assert!(fused::is_fused(&Tensor::<2>::zeros([2, 3], &device())));
+        #[allow(deprecated)]
+        let inference = Device::libtorch();
+        assert!(!fused::is_fused(&Tensor::<2>::zeros([2, 3], &inference)));
+    }
+
+    #[test]
+    fn layer_norm_matches_torch_autograd_and_burns_composition() {
+        let device = device();
+        let fused = layer_norm_grads(&device, |x, g, b| fused::layer_norm(x, g, Some(b), 1e-12));
+        let composed = layer_norm_grads(&device, |x, g, b| {
+            burn::tensor::module::layer_norm(x, g, Some(b), 1e-12)
+        });
+        let torch = torch_layer_norm();
+        for (i, what) in ["y", "dx", "dgamma", "dbeta"].iter().enumerate() {
+            let to_torch = max_abs_diff(&fused[i], &torch[i]);
+            let to_burn = max_abs_diff(&fused[i], &composed[i]);
+            assert!(
+                to_torch <= 2e-5,
+                "{what}: fused vs torch autograd {to_torch}"
+            );
+            assert!(
+                to_burn <= 5e-5,
+                "{what}: fused vs burn's composition {to_burn}"
+            );
+        }
+        // the gradient is not trivially zero
+        assert!(fused[1].iter().any(|v| v.abs() > 1e-2));
+    }
+
+    #[test]
+    fn softmax_matches_torch_autograd() {
+        let device = device();
+        let (x, _, _, w) = host_inputs(&device);
+        let run = |f: &dyn Fn(Tensor<3>) -> Tensor<3>| {
+            let xt = tensor(&x, SHAPE, &device).require_grad();
+            let y = f(xt.clone());
+            let grads = (y.clone() * tensor(&w, SHAPE, &device)).sum().backward();
+            (values(&y), values(&xt.grad(&grads).expect("gradient")))
+        };
+        let (y, dx) = run(&|t| fused::softmax(t, 2));
+        let (y_burn, dx_burn) = run(&|t| burn::tensor::activation::softmax(t, 2));
+        let shape: Vec<i64> = SHAPE.iter().map(|&s| s as i64).collect();
+        let xt = tch::Tensor::from_slice(&x)
+            .reshape(&shape)
+            .set_requires_grad(true);
+        let yt = xt.softmax(2, tch::Kind::Float);
+        (&yt * tch::Tensor::from_slice(&w).reshape(&shape))
+            .sum(tch::Kind::Float)
+            .backward();
+        let v = |t: &tch::Tensor| Vec::<f32>::try_from(t.flatten(0, -1)).expect("f32");
+        assert!(max_abs_diff(&y, &v(&yt)) <= 1e-6);
+        assert!(max_abs_diff(&dx, &v(&xt.grad())) <= 1e-6);
+        assert!(max_abs_diff(&y, &y_burn) <= 1e-6);
+        assert!(max_abs_diff(&dx, &dx_burn) <= 1e-6);
+    }
+
+    #[test]
+    fn dropout_scales_kept_elements_and_routes_the_gradient_through_them() {
+        let device = device();
+        device.seed(3);
+        let p = 0.3;
+        let layer = DropoutConfig::new(p).init();
+        let x =
+            Tensor::<2>::random([64, 256], Distribution::Uniform(1.0, 2.0), &device).require_grad();
+        let y = fused::dropout(&layer, x.clone());
+        let grads = y.clone().sum().backward();
+        let (xv, yv) = (values(&x), values(&y));
+        let dx = values(&x.grad(&grads).expect("gradient"));
+        let scale = 1.0 / (1.0 - p) as f32;
+        let mut dropped = 0;
+        for i in 0..xv.len() {
+            if yv[i] == 0.0 {
+                dropped += 1;
+                assert_eq!(dx[i], 0.0, "a dropped element passes no gradient");
+            } else {
+                assert!((yv[i] - xv[i] * scale).abs() <= 1e-6);
+                assert!((dx[i] - scale).abs() <= 1e-6);
+            }
+        }
+        let frac = dropped as f64 / xv.len() as f64;
+        assert!((frac - p).abs() < 0.02, "dropped fraction {frac}");
+        // the same seed draws the same mask
+        device.seed(3);
+        let x2 = Tensor::<2>::random([64, 256], Distribution::Uniform(1.0, 2.0), &device);
+        assert_eq!(values(&fused::dropout(&layer, x2)), yv);
+    }
+}
+
+#[test]
+fn flex_takes_burns_composition_exactly() {
+    let device = Device::flex().autodiff();
+    assert!(!fused::is_fused(&Tensor::<2>::zeros([2, 3], &device)));
+    let fused = layer_norm_grads(&device, |x, g, b| fused::layer_norm(x, g, Some(b), 1e-5));
+    let composed = layer_norm_grads(&device, |x, g, b| {
+        burn::tensor::module::layer_norm(x, g, Some(b), 1e-5)
+    });
+    assert_eq!(fused, composed);
+    let (x, ..) = host_inputs(&device);
+    let x = tensor(&x, SHAPE, &device);
+    assert_eq!(
+        values(&fused::softmax(x.clone(), 2)),
+        values(&burn::tensor::activation::softmax(x.clone(), 2))
+    );
+    // dropout: burn's draw from the same seed
+    let layer = DropoutConfig::new(0.2).init();
+    device.seed(11);
+    let ours = values(&fused::dropout(&layer, x.clone()));
+    device.seed(11);
+    let burns = values(&layer.forward(x));
+    assert_eq!(ours, burns);
+}
