@@ -85,6 +85,7 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    obvln_io::retain_freed_memory();
     obvln_io::init_logging();
     match Cli::parse().command {
         Command::DataDir => {

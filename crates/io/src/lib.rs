@@ -301,6 +301,25 @@ pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
     pb
 }
 
+/// Keeps freed memory in the process for reuse instead of returning it to the kernel.
+///
+/// A training step frees and reallocates the same gigabytes of activations and gradients every
+/// iteration. With glibc's defaults, blocks above a (dynamic) threshold are `mmap`ed and
+/// unmapped on free, and the top of the heap is trimmed, so the next step faults the pages in
+/// again and the kernel zeroes them: 141,000 page faults per base DUET step on libtorch CPU
+/// (`perf stat -e page-faults`, 1 vs 3 timed iterations), 31,000 with this. Blocks up to 32 MiB
+/// come from the heap, the heap is never trimmed, and it grows by 256 MiB at a time. The cost is
+/// a resident size that stays at the peak. Does nothing except on glibc.
+pub fn retain_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets allocator parameters; called first thing in `main`
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_TOP_PAD, 256 << 20);
+    }
+}
+
 /// Logs of the binaries: `tracing` to stderr, filtered by `RUST_LOG` (default `info`).
 pub fn init_logging() {
     tracing_subscriber::fmt()

@@ -58,6 +58,7 @@ fn shipped_configs_help() -> String {
 }
 
 fn main() -> Result<()> {
+    obvln_io::retain_freed_memory();
     obvln_io::init_logging();
     let matches = Cli::command()
         .after_help(shipped_configs_help())

@@ -6,10 +6,11 @@
 //! exponential, sum, division; dropout: a Bernoulli draw and two products), each with its own
 //! backward. PyTorch runs each as one kernel forward and one backward. On a training device of
 //! libtorch (`Autodiff<LibTorch>`) the functions here do the same: the forward is ATen's
-//! (`native_layer_norm`, `_softmax`, `native_dropout`, the kernels `torch.nn.LayerNorm`,
-//! `torch.softmax` and `nn.Dropout` run), the backward one pass (`_softmax_backward_data`,
-//! `native_dropout_backward`, and for layer norm, whose backward tch does not bind, one pass
-//! over each row written out below). Every other device, dtype or autodiff mode
+//! (`native_layer_norm` and `_softmax`, the kernels `torch.nn.LayerNorm` and `torch.softmax`
+//! run), the backward one pass (`_softmax_backward_data`, and for layer norm, whose backward tch
+//! does not bind, one pass over each row written out below); dropout is one product with a
+//! scaled mask forward and backward, the mask drawn as `dropout_mask` describes on the
+//! CPU and by `native_dropout` elsewhere. Every other device, dtype or autodiff mode
 //! takes burn's composition unchanged, so flex numbers do not move.
 
 use burn::nn::Dropout;
@@ -208,8 +209,8 @@ mod libtorch {
     struct DropoutBackward;
 
     impl Backward<LibTorch, 1> for DropoutBackward {
-        /// The kept-element mask and the scale 1/(1−p).
-        type State = (TchTensor, f64);
+        /// The scaled mask: 1/(1−p) where kept, 0 where dropped.
+        type State = TchTensor;
 
         fn backward(
             self,
@@ -217,30 +218,117 @@ mod libtorch {
             grads: &mut Gradients,
             _checkpointer: &mut Checkpointer,
         ) {
-            let (mask, scale) = ops.state;
             let dy = grads.consume::<LibTorch>(&ops.node);
             let [parent] = ops.parents;
             if let Some(p) = parent {
-                let dx = tch::Tensor::native_dropout_backward(&dy.tensor, &mask.tensor, scale);
-                grads.register::<LibTorch>(p.id, TchTensor::new(dx));
+                grads.register::<LibTorch>(p.id, TchTensor::new(&dy.tensor * &ops.state.tensor));
             }
         }
     }
 
     pub(super) fn dropout<const D: usize>(x: &Tensor<D>, p: f64) -> Option<Tensor<D>> {
         let x = primitive(x)?;
-        let (out, mask) = x.primitive().tensor.native_dropout(p, true);
+        let input = &x.primitive().tensor;
+        let mask = if input.device() == tch::Device::Cpu {
+            super::dropout_mask::scaled(input, p)
+        } else {
+            let (_, keep) = input.native_dropout(p, true);
+            keep.to_kind(tch::Kind::Float) * (1.0 / (1.0 - p))
+        };
+        let out = TchTensor::new(input * &mask);
         let prep = DropoutBackward
             .prepare::<NoCheckpointing>([x.node()])
             .compute_bound()
             .stateful();
         let out = match prep {
-            OpsKind::Tracked(prep) => {
-                prep.finish((TchTensor::new(mask), 1.0 / (1.0 - p)), TchTensor::new(out))
-            }
-            OpsKind::UnTracked(prep) => prep.finish(TchTensor::new(out)),
+            OpsKind::Tracked(prep) => prep.finish(TchTensor::new(mask), out),
+            OpsKind::UnTracked(prep) => prep.finish(out),
         };
         Some(wrap(out))
+    }
+}
+
+/// Dropout masks on the CPU. ATen's `bernoulli_(p)` draws one Mersenne-Twister number per
+/// element on one thread on non-Intel CPUs (its MKL path is Intel-only); on this project's AMD
+/// machine that serial draw was a tenth of a training step's wall time. Here each element's
+/// keep/drop is a counter-based hash of (call seed, index) — 32-bit multiplies that vectorise —
+/// and the call seed is drawn from libtorch's generator, so `Device::seed` (the config's seed)
+/// still fixes every mask. The masks are not PyTorch's (its stream could not be replayed
+/// anyway: the order of draws differs between the two implementations).
+#[cfg(feature = "tch")]
+mod dropout_mask {
+    /// Chris Wellons' `lowbias32` integer hash.
+    #[inline]
+    fn lowbias32(mut x: u32) -> u32 {
+        x ^= x >> 16;
+        x = x.wrapping_mul(0x7feb_352d);
+        x ^= x >> 15;
+        x = x.wrapping_mul(0x846c_a68b);
+        x ^ (x >> 16)
+    }
+
+    /// Keep element `i` of a call with key `key` with probability `threshold / 2³²`.
+    #[inline]
+    pub(super) fn keep(key: u32, i: u32, threshold: u64) -> bool {
+        (lowbias32(i.wrapping_mul(0x9e37_79b9) ^ key) as u64) < threshold
+    }
+
+    /// The call key from a 64-bit seed.
+    pub(super) fn key(seed: u64) -> u32 {
+        lowbias32(seed as u32 ^ lowbias32((seed >> 32) as u32))
+    }
+
+    /// `scale = 1/(1−p)` where kept, 0 where dropped, shaped as `x`, f32, CPU.
+    pub(super) fn scaled(x: &tch::Tensor, p: f64) -> tch::Tensor {
+        let seed = tch::Tensor::randint(i64::MAX, [1], (tch::Kind::Int64, tch::Device::Cpu))
+            .int64_value(&[0]) as u64;
+        let n = x.numel();
+        let mask = tch::Tensor::empty(x.size(), (tch::Kind::Float, tch::Device::Cpu));
+        // SAFETY: `mask` was just allocated, contiguous f32 with n elements, only written here
+        let m = unsafe { std::slice::from_raw_parts_mut(mask.data_ptr() as *mut f32, n) };
+        fill(m, key(seed), p);
+        mask
+    }
+
+    pub(super) fn fill(m: &mut [f32], key: u32, p: f64) {
+        let threshold = ((1.0 - p) * 4_294_967_296.0).round() as u64;
+        let scale = (1.0 / (1.0 - p)) as f32;
+        for (i, v) in m.iter_mut().enumerate() {
+            *v = if keep(key, i as u32, threshold) {
+                scale
+            } else {
+                0.0
+            };
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn masks_keep_the_asked_fraction_and_differ_between_keys() {
+            let n = 1 << 20;
+            let (mut a, mut b) = (vec![0.0f32; n], vec![0.0f32; n]);
+            for p in [0.1, 0.5] {
+                fill(&mut a, key(1), p);
+                fill(&mut b, key(2), p);
+                let dropped = a.iter().filter(|&&v| v == 0.0).count() as f64 / n as f64;
+                assert!((dropped - p).abs() < 0.002, "p {p}: dropped {dropped}");
+                let both = a.iter().zip(&b).filter(|(x, y)| **x == 0.0 && **y == 0.0);
+                let joint = both.count() as f64 / n as f64;
+                // independent masks: P(both dropped) = p²
+                assert!((joint - p * p).abs() < 0.002, "p {p}: joint {joint}");
+                // neighbours are independent too
+                let pairs = a.windows(2).filter(|w| w[0] == 0.0 && w[1] == 0.0).count();
+                let adjacent = pairs as f64 / (n - 1) as f64;
+                assert!(
+                    (adjacent - p * p).abs() < 0.002,
+                    "p {p}: adjacent {adjacent}"
+                );
+                assert!(a.iter().all(|&v| v == 0.0 || v == (1.0 / (1.0 - p)) as f32));
+            }
+        }
     }
 }
 
