@@ -27,6 +27,8 @@ pub struct AdamWSettings {
 /// See the module documentation.
 #[derive(Clone)]
 pub struct FusedAdamW {
+    /// Read by the fused pass, which exists only with feature `tch`.
+    #[cfg_attr(not(feature = "tch"), allow(dead_code))]
     settings: AdamWSettings,
     /// The step of every tensor the fused pass cannot take.
     fallback: AdamW,
