@@ -72,7 +72,7 @@ mod libtorch {
     use burn::backend::autodiff::checkpoint::base::Checkpointer;
     use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
     use burn::backend::autodiff::grads::Gradients;
-    use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+    use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
     use burn::backend::libtorch::TchTensor;
     use burn::backend::{Autodiff, LibTorch};
     use burn::tensor::Tensor;
@@ -176,17 +176,14 @@ mod libtorch {
             _checkpointer: &mut Checkpointer,
         ) {
             let (out, dim) = ops.state;
-            let dy = grads.consume::<LibTorch>(&ops.node);
-            let [parent] = ops.parents;
-            if let Some(p) = parent {
-                let dx = tch::Tensor::internal_softmax_backward_data(
+            unary::<LibTorch, _>(ops.parents, ops.node, grads, |dy| {
+                TchTensor::new(tch::Tensor::internal_softmax_backward_data(
                     &dy.tensor,
                     &out.tensor,
                     dim,
                     tch::Kind::Float,
-                );
-                grads.register::<LibTorch>(p.id, TchTensor::new(dx));
-            }
+                ))
+            });
         }
     }
 
@@ -218,11 +215,10 @@ mod libtorch {
             grads: &mut Gradients,
             _checkpointer: &mut Checkpointer,
         ) {
-            let dy = grads.consume::<LibTorch>(&ops.node);
-            let [parent] = ops.parents;
-            if let Some(p) = parent {
-                grads.register::<LibTorch>(p.id, TchTensor::new(&dy.tensor * &ops.state.tensor));
-            }
+            let mask = ops.state;
+            unary::<LibTorch, _>(ops.parents, ops.node, grads, |dy| {
+                TchTensor::new(&dy.tensor * &mask.tensor)
+            });
         }
     }
 
