@@ -70,6 +70,55 @@ fn update(
     *p += -step_size * (*m / denom);
 }
 
+/// The per-step constants of [`update`].
+#[derive(Clone, Copy)]
+struct Coefficients {
+    decay: f32,
+    one_minus_b1: f32,
+    beta2: f32,
+    one_minus_b2: f32,
+    bc2_sqrt: f32,
+    eps: f32,
+    step_size: f32,
+}
+
+#[inline(always)]
+fn pass_portable(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32], c: Coefficients) {
+    for (((p, m), v), &g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
+        update(
+            p,
+            m,
+            v,
+            g,
+            c.decay,
+            c.one_minus_b1,
+            c.beta2,
+            c.one_minus_b2,
+            c.bc2_sqrt,
+            c.eps,
+            c.step_size,
+        );
+    }
+}
+
+/// The same loop compiled for AVX2: eight lanes per division and square root instead of the
+/// baseline's four (the pass is bound by its two divisions). The same operations in the same
+/// order (no FMA contraction), so the numbers are the portable loop's bit for bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn pass_avx2(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32], c: Coefficients) {
+    pass_portable(p, m, v, g, c)
+}
+
+fn pass(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32], c: Coefficients) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above)
+        return unsafe { pass_avx2(p, m, v, g, c) };
+    }
+    pass_portable(p, m, v, g, c)
+}
+
 /// One fused AdamW pass over equal-length slices (parameter, moments updated in place).
 #[allow(clippy::too_many_arguments)]
 pub fn fused_step(
@@ -89,23 +138,16 @@ pub fn fused_step(
     let bc2_sqrt = bc2.sqrt() as f32;
     let (one_minus_b1, one_minus_b2) = ((1.0 - s.beta1) as f32, (1.0 - s.beta2) as f32);
     let (beta2, eps) = (s.beta2 as f32, s.eps as f32);
-    let run = |p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]| {
-        for (((p, m), v), &g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
-            update(
-                p,
-                m,
-                v,
-                g,
-                decay,
-                one_minus_b1,
-                beta2,
-                one_minus_b2,
-                bc2_sqrt,
-                eps,
-                step_size,
-            );
-        }
+    let c = Coefficients {
+        decay,
+        one_minus_b1,
+        beta2,
+        one_minus_b2,
+        bc2_sqrt,
+        eps,
+        step_size,
     };
+    let run = |p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]| pass(p, m, v, g, c);
     // the pass is memory-bound: split large tensors over the machine's threads
     const CHUNK: usize = 1 << 16;
     if param.len() < 2 * CHUNK {
@@ -329,5 +371,44 @@ mod tests {
                 "{v:?}"
             );
         }
+    }
+
+    /// The AVX2 build of the pass gives the portable loop's numbers bit for bit.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_pass_is_the_portable_pass_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("SKIP: this CPU has no AVX2");
+            return;
+        }
+        let n = 1003;
+        let wave = |k: f32| {
+            (0..n)
+                .map(|i| (i as f32 * k).sin() * 3.0)
+                .collect::<Vec<f32>>()
+        };
+        let c = Coefficients {
+            decay: 0.999,
+            one_minus_b1: 0.1,
+            beta2: 0.999,
+            one_minus_b2: 0.001,
+            bc2_sqrt: 0.05,
+            eps: 1e-8,
+            step_size: 1e-3,
+        };
+        let (mut p1, mut m1, g) = (wave(0.37), wave(0.11), wave(1.7));
+        let mut v1: Vec<f32> = wave(0.23).iter().map(|v| v * v).collect();
+        let (mut p2, mut m2, mut v2) = (p1.clone(), m1.clone(), v1.clone());
+        pass_portable(&mut p1, &mut m1, &mut v1, &g, c);
+        // SAFETY: AVX2 checked above
+        unsafe { pass_avx2(&mut p2, &mut m2, &mut v2, &g, c) };
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&p1), bits(&p2));
+        assert_eq!(bits(&m1), bits(&m2));
+        assert_eq!(bits(&v1), bits(&v2));
+        assert!(
+            p1.iter().zip(&wave(0.37)).any(|(a, b)| a != b),
+            "the pass moved nothing"
+        );
     }
 }

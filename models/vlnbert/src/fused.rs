@@ -1,4 +1,4 @@
-//! Layer norm, softmax and dropout as single autodiff operations on libtorch.
+//! Linear layers, layer norm, softmax and dropout as single autodiff operations on libtorch.
 //!
 //! burn 0.22.1's autodiff backend has no layer-norm, softmax or dropout operation of its own: it
 //! records them as the primitives their default implementations are made of (layer norm: mean,
@@ -12,8 +12,15 @@
 //! scaled mask forward and backward, the mask drawn as `dropout_mask` describes on the
 //! CPU and by `native_dropout` elsewhere. Every other device, dtype or autodiff mode
 //! takes burn's composition unchanged, so flex numbers do not move.
+//!
+//! A linear layer's weight is used at every navigation step of a rollout, so its gradient is a
+//! sum of one `xᵀ·dy` per use. Autograd (PyTorch's, and burn's) computes each product into a
+//! new tensor and adds it to the running sum — a second full pass over a weight-sized tensor
+//! per use, as long as the product itself when the rows are few. Here each product is
+//! accumulated into the running sum by the GEMM itself (`addmm_`, β = 1), and the input
+//! gradient the same way; the forward is one `addmm` (bias fused), as `F.linear`.
 
-use burn::nn::Dropout;
+use burn::nn::{Dropout, Linear};
 use burn::tensor::{Distribution, Tensor};
 
 /// Whether `x` takes the single-operation path (an f32 tensor on a libtorch training device).
@@ -26,6 +33,32 @@ pub fn is_fused<const D: usize>(x: &Tensor<D>) -> bool {
 #[cfg(not(feature = "tch"))]
 pub fn is_fused<const D: usize>(_x: &Tensor<D>) -> bool {
     false
+}
+
+/// `layer.forward(x)` (`x · W + b`, burn's `[d_in, d_out]` weight layout).
+pub fn linear<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
+    #[cfg(feature = "tch")]
+    if let Some(y) = libtorch::linear(
+        &x,
+        &layer.weight.val(),
+        layer.bias.as_ref().map(|b| b.val()).as_ref(),
+    ) {
+        return y;
+    }
+    layer.forward(x)
+}
+
+/// `burn::tensor::module::linear(x, weight, bias)` for a weight that is not a [`Linear`].
+pub fn linear_tensor<const D: usize>(
+    x: Tensor<D>,
+    weight: Tensor<2>,
+    bias: Option<Tensor<1>>,
+) -> Tensor<D> {
+    #[cfg(feature = "tch")]
+    if let Some(y) = libtorch::linear(&x, &weight, bias.as_ref()) {
+        return y;
+    }
+    burn::tensor::module::linear(x, weight, bias)
 }
 
 /// `F.layer_norm(x, [d], gamma, beta, eps)` over the last dimension.
@@ -69,6 +102,7 @@ pub fn dropout<const D: usize>(layer: &Dropout, x: Tensor<D>) -> Tensor<D> {
 #[cfg(feature = "tch")]
 #[allow(deprecated)]
 mod libtorch {
+    use burn::backend::autodiff::NodeId;
     use burn::backend::autodiff::checkpoint::base::Checkpointer;
     use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
     use burn::backend::autodiff::grads::Gradients;
@@ -88,6 +122,144 @@ mod libtorch {
 
     fn wrap<const D: usize>(t: AdTensor) -> Tensor<D> {
         Tensor::from_primitive::<Ad>(t)
+    }
+
+    /// Adds `a · b` (2-D operands) to the gradient of `target` (shaped `shape`): into the
+    /// registered sum by the GEMM when nobody else holds it (`addmm_`), else as a new tensor.
+    fn add_product(
+        grads: &mut Gradients,
+        target: &AdTensor,
+        id: NodeId,
+        a: &tch::Tensor,
+        b: &tch::Tensor,
+        shape: &[i64],
+    ) {
+        let rows_cols = [a.size()[0], b.size()[1]];
+        let sum = match grads.remove::<LibTorch>(target) {
+            Some(acc)
+                if acc.can_mut()
+                    && acc.tensor.is_contiguous()
+                    && acc.tensor.size() == shape
+                    && acc.tensor.kind() == tch::Kind::Float =>
+            {
+                let _ = acc.tensor.view(rows_cols).addmm_(a, b);
+                acc
+            }
+            Some(acc) => TchTensor::new(acc.tensor.reshape(rows_cols).addmm(a, b).reshape(shape)),
+            None => TchTensor::new(a.mm(b).reshape(shape)),
+        };
+        grads.register::<LibTorch>(id, sum);
+    }
+
+    /// Input and weight of one linear use.
+    type LinearState = (AdTensor, AdTensor);
+
+    /// `dx = dy · Wᵀ`, `dW = xᵀ · dy`, `db = Σ_rows dy`.
+    fn linear_backward(
+        (x, w): LinearState,
+        [px, pw, pb]: [Option<NodeId>; 3],
+        dy: TchTensor,
+        grads: &mut Gradients,
+    ) {
+        let (xt, wt) = (&x.primitive().tensor, &w.primitive().tensor);
+        let (d_in, d_out) = (wt.size()[0], wt.size()[1]);
+        let dy2 = dy.tensor.reshape([-1, d_out]);
+        if let Some(p) = px {
+            add_product(grads, &x, p, &dy2, &wt.tr(), &xt.size());
+        }
+        if let Some(p) = pw {
+            let x2 = xt.reshape([-1, d_in]);
+            add_product(grads, &w, p, &x2.tr(), &dy2, &[d_in, d_out]);
+        }
+        if let Some(p) = pb {
+            let db = dy2.sum_dim_intlist([0].as_slice(), false, tch::Kind::Float);
+            grads.register::<LibTorch>(p, TchTensor::new(db));
+        }
+    }
+
+    #[derive(Debug)]
+    struct LinearBackward;
+
+    impl Backward<LibTorch, 3> for LinearBackward {
+        type State = LinearState;
+
+        fn backward(
+            self,
+            ops: Ops<Self::State, 3>,
+            grads: &mut Gradients,
+            _checkpointer: &mut Checkpointer,
+        ) {
+            let dy = grads.consume::<LibTorch>(&ops.node);
+            let [px, pw, pb] = ops.parents.map(|p| p.map(|p| p.id));
+            linear_backward(ops.state, [px, pw, pb], dy, grads);
+        }
+    }
+
+    #[derive(Debug)]
+    struct LinearNoBiasBackward;
+
+    impl Backward<LibTorch, 2> for LinearNoBiasBackward {
+        type State = LinearState;
+
+        fn backward(
+            self,
+            ops: Ops<Self::State, 2>,
+            grads: &mut Gradients,
+            _checkpointer: &mut Checkpointer,
+        ) {
+            let dy = grads.consume::<LibTorch>(&ops.node);
+            let [px, pw] = ops.parents.map(|p| p.map(|p| p.id));
+            linear_backward(ops.state, [px, pw, None], dy, grads);
+        }
+    }
+
+    pub(super) fn linear<const D: usize>(
+        x: &Tensor<D>,
+        weight: &Tensor<2>,
+        bias: Option<&Tensor<1>>,
+    ) -> Option<Tensor<D>> {
+        let (x, w) = (primitive(x)?, primitive(weight)?);
+        let b = match bias {
+            Some(b) => Some(primitive(b)?),
+            None => None,
+        };
+        let (xt, wt) = (&x.primitive().tensor, &w.primitive().tensor);
+        let mut size = xt.size();
+        let (d_in, d_out) = (wt.size()[0], wt.size()[1]);
+        // a shape mismatch goes to burn, whose error names it
+        if size.last() != Some(&d_in)
+            || b.as_ref()
+                .is_some_and(|b| b.primitive().tensor.size() != [d_out])
+        {
+            return None;
+        }
+        let x2 = xt.reshape([-1, d_in]);
+        let y2 = match &b {
+            Some(b) => b.primitive().tensor.addmm(&x2, wt),
+            None => x2.mm(wt),
+        };
+        *size.last_mut()? = d_out;
+        let out = TchTensor::new(y2.reshape(size.as_slice()));
+        let state = || (x.clone(), w.clone());
+        let out = match &b {
+            Some(b) => match LinearBackward
+                .prepare::<NoCheckpointing>([x.node(), w.node(), b.node()])
+                .compute_bound()
+                .stateful()
+            {
+                OpsKind::Tracked(prep) => prep.finish(state(), out),
+                OpsKind::UnTracked(prep) => prep.finish(out),
+            },
+            None => match LinearNoBiasBackward
+                .prepare::<NoCheckpointing>([x.node(), w.node()])
+                .compute_bound()
+                .stateful()
+            {
+                OpsKind::Tracked(prep) => prep.finish(state(), out),
+                OpsKind::UnTracked(prep) => prep.finish(out),
+            },
+        };
+        Some(wrap(out))
     }
 
     #[derive(Debug)]

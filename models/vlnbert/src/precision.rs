@@ -100,7 +100,7 @@ fn bf16_weight(weight: &Param<Tensor<2>>) -> Tensor<2> {
 /// `layer.forward(x)` at the current precision.
 pub fn linear<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
     match current() {
-        Precision::Fp32 => layer.forward(x),
+        Precision::Fp32 => crate::fused::linear(layer, x),
         Precision::Bf16 => burn::tensor::module::linear(
             x.cast(DType::BF16),
             bf16_weight(&layer.weight),
@@ -118,7 +118,7 @@ pub fn linear_tensor<const D: usize>(
     bias: Option<Tensor<1>>,
 ) -> Tensor<D> {
     match current() {
-        Precision::Fp32 => burn::tensor::module::linear(x, weight, bias),
+        Precision::Fp32 => crate::fused::linear_tensor(x, weight, bias),
         Precision::Bf16 => burn::tensor::module::linear(
             x.cast(DType::BF16),
             weight.cast(DType::BF16),

@@ -1,4 +1,4 @@
-//! The fused layer norm, softmax and dropout (`obvln_vlnbert::fused`): on a libtorch training
+//! The fused linear layer, layer norm, softmax and dropout (`obvln_vlnbert::fused`): on a libtorch training
 //! device, values and gradients against libtorch's own autograd (PyTorch's numbers) and against
 //! burn's composition; on flex, exactly burn's composition.
 
@@ -152,6 +152,96 @@ mod libtorch {
         assert!(max_abs_diff(&dx, &dx_burn) <= 1e-6);
     }
 
+    /// A weight used three times (as at three navigation steps), an input read by two layers,
+    /// a layer without bias, and a second gradient of the weight from another operation (whose
+    /// broadcast gradient cannot be accumulated into): values and every gradient against
+    /// libtorch's autograd of the same function.
+    #[test]
+    fn linear_accumulates_gradients_as_torch_autograd() {
+        let device = device();
+        let (x, g, _, w) = host_inputs(&device);
+        let (d, o) = (SHAPE[2], SHAPE[2]);
+        let weight: Vec<f32> = g
+            .iter()
+            .cycle()
+            .take(d * o)
+            .enumerate()
+            .map(|(i, v)| v * ((i % 7) as f32 - 3.0) / 7.0)
+            .collect();
+        let weight2: Vec<f32> = weight.iter().rev().map(|v| v * 0.5).collect();
+        let bias: Vec<f32> = w[..o].to_vec();
+        let mix: Vec<f32> = w
+            .iter()
+            .cycle()
+            .skip(5)
+            .take(SHAPE[0] * SHAPE[1] * o)
+            .copied()
+            .collect();
+        let out_shape = [SHAPE[0], SHAPE[1], o];
+
+        let xt = tensor(&x, SHAPE, &device).require_grad();
+        let wt = tensor(&weight, [d, o], &device).require_grad();
+        let w2t = tensor(&weight2, [d, o], &device).require_grad();
+        let bt = tensor(&bias, [o], &device).require_grad();
+        let mixt = tensor(&mix, out_shape, &device);
+        let layer = |x: Tensor<3>| fused::linear_tensor(x, wt.clone(), Some(bt.clone()));
+        let y1 = layer(xt.clone());
+        let y2 = layer(y1.clone());
+        let y3 = layer(xt.clone() * 2.0);
+        let y4 = fused::linear_tensor(xt.clone(), w2t.clone(), None);
+        // a consumer of the weight deeper than every linear use: its (broadcast) gradient of the
+        // weight is registered first
+        let deep = (wt.clone() + y2.clone().sum().reshape([1, 1]) * 1e-3).sum() * 0.25;
+        let loss = ((y1.clone() + y2 * 0.5 + y3 - y4) * mixt).sum() + deep;
+        let grads = loss.backward();
+        let ours = [
+            values(&y1),
+            values(&xt.grad(&grads).expect("dx")),
+            values(&wt.grad(&grads).expect("dW")),
+            values(&w2t.grad(&grads).expect("dW2")),
+            values(&bt.grad(&grads).expect("db")),
+        ];
+
+        let shape = |s: &[usize]| s.iter().map(|&v| v as i64).collect::<Vec<_>>();
+        let xt = tch::Tensor::from_slice(&x)
+            .reshape(shape(&SHAPE))
+            .set_requires_grad(true);
+        let wt = tch::Tensor::from_slice(&weight)
+            .reshape([d as i64, o as i64])
+            .set_requires_grad(true);
+        let w2t = tch::Tensor::from_slice(&weight2)
+            .reshape([d as i64, o as i64])
+            .set_requires_grad(true);
+        let bt = tch::Tensor::from_slice(&bias).set_requires_grad(true);
+        let mixt = tch::Tensor::from_slice(&mix).reshape(shape(&out_shape));
+        let layer = |x: &tch::Tensor| x.matmul(&wt) + &bt;
+        let y1 = layer(&xt);
+        let y2 = layer(&y1);
+        let y2_sum = y2.sum(tch::Kind::Float);
+        let y3 = layer(&(&xt * 2.0));
+        let y4 = xt.matmul(&w2t);
+        let loss = ((&y1 + y2 * 0.5 + y3 - y4) * mixt).sum(tch::Kind::Float)
+            + (&wt + y2_sum * 1e-3).sum(tch::Kind::Float) * 0.25;
+        loss.backward();
+        let v = |t: &tch::Tensor| Vec::<f32>::try_from(t.flatten(0, -1)).expect("f32");
+        let torch = [
+            v(&y1),
+            v(&xt.grad()),
+            v(&wt.grad()),
+            v(&w2t.grad()),
+            v(&bt.grad()),
+        ];
+        for (i, what) in ["y", "dx", "dW", "dW2", "db"].iter().enumerate() {
+            let diff = max_abs_diff(&ours[i], &torch[i]);
+            let scale = torch[i].iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            assert!(scale > 1e-2, "{what} is trivially small");
+            assert!(
+                diff <= 1e-5 * scale.max(1.0),
+                "{what}: fused vs torch autograd {diff} (scale {scale})"
+            );
+        }
+    }
+
     #[test]
     fn dropout_scales_kept_elements_and_routes_the_gradient_through_them() {
         let device = device();
@@ -204,6 +294,17 @@ fn flex_takes_burns_composition_exactly() {
     device.seed(11);
     let ours = values(&fused::dropout(&layer, x.clone()));
     device.seed(11);
-    let burns = values(&layer.forward(x));
+    let burns = values(&layer.forward(x.clone()));
     assert_eq!(ours, burns);
+    // linear: burn's `module::linear`
+    let weight = Tensor::<2>::random([SHAPE[2], 5], Distribution::Uniform(-1.0, 1.0), &device);
+    let bias = Tensor::<1>::random([5], Distribution::Uniform(-1.0, 1.0), &device);
+    assert_eq!(
+        values(&fused::linear_tensor(
+            x.clone(),
+            weight.clone(),
+            Some(bias.clone())
+        )),
+        values(&burn::tensor::module::linear(x, weight, Some(bias)))
+    );
 }
