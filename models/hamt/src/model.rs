@@ -133,25 +133,39 @@ fn shape_err(what: &str, expected: String, got: String) -> HamtError {
     }
 }
 
+/// A copy of `module` whose parameters record no autodiff graph, for the passes the reference
+/// detaches. Detaching the output of a recorded pass is not enough in burn: its autodiff frees a
+/// graph only when a backward runs through it, and the frozen layers' graph is one that none does
+/// (it kept 1.4 GB per base training iteration). Dropout still applies: the device is unchanged.
+fn untracked<M: Module>(module: &M) -> M {
+    module.clone().no_grad()
+}
+
 impl NavCMT {
-    /// Mode `language`: embeddings and the language layers, `[B, Lt, D]`; detached with
-    /// `fix_lang_embedding`.
+    /// Mode `language`: embeddings and the language layers, `[B, Lt, D]`; with
+    /// `fix_lang_embedding` computed without a graph (the reference's `detach`,
+    /// [vilmodel_cmt.py](https://github.com/cshizhe/VLN-HAMT/blob/c8b9ee1/finetune_src/models/vilmodel_cmt.py#L643)).
     pub fn language(&self, input: LanguageInput) -> Tensor<3> {
-        let e = self.embeddings.forward(input.txt_ids);
-        let t = self
-            .encoder
-            .language(e, init::extend_neg_masks(input.txt_masks));
+        let masks = init::extend_neg_masks(input.txt_masks);
         if self.fix_lang_embedding {
-            t.detach()
+            let e = untracked(&self.embeddings).forward(input.txt_ids);
+            untracked(&self.encoder).language(e, masks)
         } else {
-            t
+            let e = self.embeddings.forward(input.txt_ids);
+            self.encoder.language(e, masks)
         }
     }
 
-    /// Mode `history` (with `drop_env` on the image features): `[B, D]`; detached with
-    /// `fix_hist_embedding`.
+    /// Mode `history` (with `drop_env` on the image features): `[B, D]`; with
+    /// `fix_hist_embedding` computed without a graph (the reference's `detach`).
     pub fn history(&self, input: HistoryInput) -> Result<Tensor<2>, HamtError> {
-        let he = &self.hist_embeddings;
+        let frozen;
+        let he = if self.fix_hist_embedding {
+            frozen = untracked(&self.hist_embeddings);
+            &frozen
+        } else {
+            &self.hist_embeddings
+        };
         let h = match input {
             HistoryInput::Global { batch } => he.global().repeat_dim(0, batch),
             HistoryInput::Step(s) => {
@@ -194,11 +208,7 @@ impl NavCMT {
                 )
             }
         };
-        Ok(if self.fix_hist_embedding {
-            h.detach()
-        } else {
-            h
-        })
+        Ok(h)
     }
 
     /// Mode `visual`: observation embeddings (with `drop_env`), the cross-modal layers over text
@@ -230,16 +240,21 @@ impl NavCMT {
         let ext_hist = init::extend_neg_masks(input.hist_masks);
         let ext_ob = init::extend_neg_masks(input.ob_masks);
         let nav0 = input.ob_nav_types.clone().equal_elem(0);
-        let ob = self.img_embeddings.forward(
-            self.drop_env.forward(input.ob_img_feats),
-            input.ob_ang_feats,
-            self.embeddings.token_type_row(1),
-            input.ob_nav_types,
-        );
+        let ob_img_feats = self.drop_env.forward(input.ob_img_feats);
         let ob = if self.fix_obs_embedding {
-            ob.detach()
+            untracked(&self.img_embeddings).forward(
+                ob_img_feats,
+                input.ob_ang_feats,
+                untracked(&self.embeddings).token_type_row(1),
+                input.ob_nav_types,
+            )
         } else {
-            ob
+            self.img_embeddings.forward(
+                ob_img_feats,
+                input.ob_ang_feats,
+                self.embeddings.token_type_row(1),
+                input.ob_nav_types,
+            )
         };
         let visn = Tensor::cat(vec![input.hist_embeds, ob], 1);
         let ext_visn = Tensor::cat(vec![ext_hist, ext_ob], 3);
