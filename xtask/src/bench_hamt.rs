@@ -16,7 +16,8 @@ use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Bool, Device, Distribution, Int, Tensor, TensorData};
 use clap::{Args, ValueEnum};
 use obvln_hamt::{
-    Critic, HamtConfig, HistoryInput, HistoryStep, LanguageInput, NavCMT, VisualInput,
+    Critic, Decision, DecisionInput, HamtConfig, HistoryInput, HistoryStep, LanguageInput, NavCMT,
+    StepTokens, TextContext,
 };
 use obvln_vlnbert::{DeviceSpec, init};
 
@@ -137,25 +138,27 @@ fn episode(cfg: &HamtConfig, b: usize, steps: usize, seed: u64, device: &Device)
     }
 }
 
-/// Visual pass of one step over the history so far.
+/// Visual pass of one step over the history so far (as the policy makes it: `decide`).
 fn visual(
     model: &NavCMT,
     ep: &Episode,
-    txt_embeds: &Tensor<3>,
+    text: &TextContext,
     hist: &[Tensor<2>],
     ob: &StepInputs,
     device: &Device,
-) -> Result<obvln_hamt::VisualOutput> {
+) -> Result<Decision> {
     let b = ep.txt_masks.dims()[0];
-    Ok(model.visual(VisualInput {
-        txt_embeds: txt_embeds.clone(),
-        txt_masks: ep.txt_masks.clone(),
-        hist_embeds: Tensor::stack(hist.to_vec(), 1),
-        hist_masks: init::seq_masks(&vec![hist.len(); b], hist.len(), device),
-        ob_img_feats: ob.ob_img.clone(),
-        ob_ang_feats: ob.ob_ang.clone(),
-        ob_nav_types: ep.ob_nav.clone(),
-        ob_masks: ep.ob_masks.clone(),
+    Ok(model.decide(DecisionInput {
+        text: text.clone(),
+        step: StepTokens {
+            txt_masks: ep.txt_masks.clone(),
+            hist_embeds: Tensor::stack(hist.to_vec(), 1),
+            hist_masks: init::seq_masks(&vec![hist.len(); b], hist.len(), device),
+            ob_img_feats: ob.ob_img.clone(),
+            ob_ang_feats: ob.ob_ang.clone(),
+            ob_nav_types: ep.ob_nav.clone(),
+            ob_masks: ep.ob_masks.clone(),
+        },
     })?)
 }
 
@@ -172,14 +175,14 @@ fn history_token(model: &NavCMT, s: &StepInputs, step: usize) -> Result<Tensor<2
 /// Summed cross-entropy of a teacher-forced rollout (targets among the candidates and stop).
 fn teacher_rollout(model: &NavCMT, ep: &Episode, device: &Device) -> Result<Tensor<1>> {
     let b = ep.txt_masks.dims()[0];
-    let txt_embeds = model.language(LanguageInput {
+    let text = model.text_context(model.language(LanguageInput {
         txt_ids: ep.txt_ids.clone(),
         txt_masks: ep.txt_masks.clone(),
-    });
+    }));
     let mut hist = vec![model.history(HistoryInput::Global { batch: b })?];
     let mut ml = Tensor::<1>::zeros([1], device);
     for (t, s) in ep.steps.iter().enumerate() {
-        let out = visual(model, ep, &txt_embeds, &hist, s, device)?;
+        let out = visual(model, ep, &text, &hist, s, device)?;
         let target: Vec<i64> = (0..b)
             .map(|i| (hash((t * b + i) as u64) % (NC as u64 + 1)) as i64)
             .collect();
@@ -199,14 +202,14 @@ fn sampled_rollout(
     device: &Device,
 ) -> Result<Tensor<1>> {
     let b = ep.txt_masks.dims()[0];
-    let txt_embeds = model.language(LanguageInput {
+    let text = model.text_context(model.language(LanguageInput {
         txt_ids: ep.txt_ids.clone(),
         txt_masks: ep.txt_masks.clone(),
-    });
+    }));
     let mut hist = vec![model.history(HistoryInput::Global { batch: b })?];
     let (mut log_probs, mut entropies, mut states, mut rewards) = (vec![], vec![], vec![], vec![]);
     for (t, s) in ep.steps.iter().enumerate() {
-        let out = visual(model, ep, &txt_embeds, &hist, s, device)?;
+        let out = visual(model, ep, &text, &hist, s, device)?;
         let logits = out.act_logits;
         let ninf = logits.clone().equal_elem(f32::NEG_INFINITY);
         let logp = log_softmax(logits.clone(), 1);
@@ -240,7 +243,7 @@ fn sampled_rollout(
         );
         hist.push(history_token(model, s, t)?);
     }
-    let last = visual(model, ep, &txt_embeds, &hist, &ep.last, device)?;
+    let last = visual(model, ep, &text, &hist, &ep.last, device)?;
     let mut ret = critic.forward(last.states).detach();
     let mut rl = Tensor::<1>::zeros([1], device);
     for t in (0..ep.steps.len()).rev() {

@@ -20,7 +20,11 @@ pub mod weights;
 
 pub use config::HamtConfig;
 pub use heads::{Critic, NextActionPrediction};
-pub use model::{HistoryInput, HistoryStep, LanguageInput, NavCMT, VisualInput, VisualOutput};
+pub use lxrt::{TextContext, TextProjections};
+pub use model::{
+    Decision, DecisionInput, HistoryInput, HistoryStep, LanguageInput, NavCMT, StepTokens,
+    VisualInput, VisualOutput,
+};
 pub use obvln_vlnbert::{LoadReport, VlnBertError};
 
 /// Errors of this crate.

@@ -11,7 +11,7 @@ use obvln_vlnbert::{BertEmbeddings, BertEmbeddingsConfig, init};
 use crate::heads::NextActionPrediction;
 use crate::history_embeddings::HistoryEmbeddings;
 use crate::image_embeddings::ImageEmbeddings;
-use crate::lxrt::LxmertEncoder;
+use crate::lxrt::{LxmertEncoder, TextContext};
 use crate::{Critic, HamtConfig, HamtError};
 
 /// Mode `language` input.
@@ -69,6 +69,42 @@ pub struct VisualInput {
     pub ob_nav_types: Tensor<2, Int>,
     /// `[B, N]` true = valid token.
     pub ob_masks: Tensor<2, Bool>,
+}
+
+/// The per-step inputs of a visual pass besides the text (the fields of [`VisualInput`]).
+#[derive(Debug, Clone)]
+pub struct StepTokens {
+    /// `[B, Lt]`.
+    pub txt_masks: Tensor<2, Bool>,
+    /// `[B, T, D]`: the global token then one token per step.
+    pub hist_embeds: Tensor<3>,
+    /// `[B, T]` true = valid (`position < hist_lens`).
+    pub hist_masks: Tensor<2, Bool>,
+    /// `[B, N, F]` raw features of the observation tokens.
+    pub ob_img_feats: Tensor<3>,
+    /// `[B, N, A]`.
+    pub ob_ang_feats: Tensor<3>,
+    /// `[B, N]` 0 non-navigable view / padding, 1 candidate, 2 stop.
+    pub ob_nav_types: Tensor<2, Int>,
+    /// `[B, N]` true = valid token.
+    pub ob_masks: Tensor<2, Bool>,
+}
+
+/// [`NavCMT::decide`] input: the rollout's text and one step.
+#[derive(Debug, Clone)]
+pub struct DecisionInput {
+    /// From [`NavCMT::text_context`] over the [`NavCMT::language`] output.
+    pub text: TextContext,
+    pub step: StepTokens,
+}
+
+/// [`NavCMT::decide`] output: what a policy reads of a step.
+#[derive(Debug, Clone)]
+pub struct Decision {
+    /// `[B, N]`, −inf where `ob_nav_types == 0`.
+    pub act_logits: Tensor<2>,
+    /// `[B, D]` the critic's input `txt[:, 0] ⊙ hist[:, 0]`.
+    pub states: Tensor<2>,
 }
 
 /// Mode `visual` output.
@@ -215,7 +251,65 @@ impl NavCMT {
     /// and history ‖ observations, the action logits (`act_pred_token = ob_txt`) and the critic
     /// state.
     pub fn visual(&self, input: VisualInput) -> Result<VisualOutput, HamtError> {
-        let [b, lt, d] = input.txt_embeds.dims();
+        let [_, t, _] = input.hist_embeds.dims();
+        let [_, n, _] = input.ob_img_feats.dims();
+        let step = StepTokens {
+            txt_masks: input.txt_masks,
+            hist_embeds: input.hist_embeds,
+            hist_masks: input.hist_masks,
+            ob_img_feats: input.ob_img_feats,
+            ob_ang_feats: input.ob_ang_feats,
+            ob_nav_types: input.ob_nav_types,
+            ob_masks: input.ob_masks,
+        };
+        let (ext_txt, visn, ext_visn, nav0) = self.step_tokens(input.txt_embeds.dims(), step)?;
+        let (txt, visn) = self
+            .encoder
+            .cross_modal(input.txt_embeds, ext_txt, visn, ext_visn);
+        let hist = visn.clone().narrow(1, 0, t);
+        let ob = visn.narrow(1, t, n);
+        let (act_logits, states) = self.heads(&txt, &hist, &ob, nav0);
+        Ok(VisualOutput {
+            act_logits,
+            txt_embeds: txt,
+            hist_embeds: hist,
+            ob_embeds: ob,
+            states,
+        })
+    }
+
+    /// The rollout's text for [`Self::decide`]: the first cross-modal layer's projections of the
+    /// language pass's output, computed once.
+    pub fn text_context(&self, txt_embeds: Tensor<3>) -> TextContext {
+        self.encoder.text_context(txt_embeds)
+    }
+
+    /// Mode `visual` for a policy's decision: the same action logits and critic state as
+    /// [`Self::visual`] (same operations on the rows they depend on), with the first layer's text
+    /// projections taken from `input.text` and the last layer's text computed for `[CLS]` only,
+    /// the one text row they read.
+    pub fn decide(&self, input: DecisionInput) -> Result<Decision, HamtError> {
+        let [_, t, _] = input.step.hist_embeds.dims();
+        let [_, n, _] = input.step.ob_img_feats.dims();
+        let (ext_txt, visn, ext_visn, nav0) =
+            self.step_tokens(input.text.text.dims(), input.step)?;
+        let (cls, visn) = self
+            .encoder
+            .cross_modal_cls(&input.text, ext_txt, visn, ext_visn);
+        let hist = visn.clone().narrow(1, 0, t);
+        let ob = visn.narrow(1, t, n);
+        let (act_logits, states) = self.heads(&cls, &hist, &ob, nav0);
+        Ok(Decision { act_logits, states })
+    }
+
+    /// Shape checks, the additive masks, the observation embeddings and the history ‖
+    /// observation sequence of one visual pass; `nav0` marks the non-navigable tokens.
+    #[allow(clippy::type_complexity)]
+    fn step_tokens(
+        &self,
+        [b, lt, _]: [usize; 3],
+        input: StepTokens,
+    ) -> Result<(Tensor<4>, Tensor<3>, Tensor<4>, Tensor<2, Bool>), HamtError> {
         let [bh, t, _] = input.hist_embeds.dims();
         let [bo, n, _] = input.ob_img_feats.dims();
         let checks = [
@@ -258,11 +352,18 @@ impl NavCMT {
         };
         let visn = Tensor::cat(vec![input.hist_embeds, ob], 1);
         let ext_visn = Tensor::cat(vec![ext_hist, ext_ob], 3);
-        let (txt, visn) = self
-            .encoder
-            .cross_modal(input.txt_embeds, ext_txt, visn, ext_visn);
-        let hist = visn.clone().narrow(1, 0, t);
-        let ob = visn.narrow(1, t, n);
+        Ok((ext_txt, visn, ext_visn, nav0))
+    }
+
+    /// Action logits (`ob ⊙ txt[CLS]`, −inf at `nav0`) and the critic state `txt[CLS] ⊙ hist[0]`.
+    fn heads(
+        &self,
+        txt: &Tensor<3>,
+        hist: &Tensor<3>,
+        ob: &Tensor<3>,
+        nav0: Tensor<2, Bool>,
+    ) -> (Tensor<2>, Tensor<2>) {
+        let [b, n, d] = ob.dims();
         let cls = txt.clone().narrow(1, 0, 1);
         let act_logits = self
             .next_action
@@ -270,12 +371,6 @@ impl NavCMT {
             .reshape([b, n])
             .mask_fill(nav0, f32::NEG_INFINITY);
         let states = cls.reshape([b, d]) * hist.clone().narrow(1, 0, 1).reshape([b, d]);
-        Ok(VisualOutput {
-            act_logits,
-            txt_embeds: txt,
-            hist_embeds: hist,
-            ob_embeds: ob,
-            states,
-        })
+        (act_logits, states)
     }
 }

@@ -86,9 +86,18 @@ impl BertSelfAttention {
 
     /// Attention of queries from `x` over precomputed keys/values.
     pub fn attend(&self, x: Tensor<3>, kv: KeyValue, mask: Option<Tensor<4>>) -> Tensor<3> {
-        let [b, lq, d] = x.dims();
-        let hd = d / self.num_heads;
-        let q = self.heads(precision::linear(&self.query, x));
+        self.attend_queries(self.queries(x), kv, mask)
+    }
+
+    /// The queries of `x`, split into heads: `[B, H, Lq, D/H]`.
+    pub fn queries(&self, x: Tensor<3>) -> Tensor<4> {
+        self.heads(precision::linear(&self.query, x))
+    }
+
+    /// Attention of precomputed queries ([`Self::queries`]) over precomputed keys/values.
+    pub fn attend_queries(&self, q: Tensor<4>, kv: KeyValue, mask: Option<Tensor<4>>) -> Tensor<3> {
+        let [b, h, lq, hd] = q.dims();
+        let d = h * hd;
         let (k, v) = (kv.key, kv.value);
         let mut scores = precision::matmul(q, k.swap_dims(2, 3)).div_scalar((hd as f64).sqrt());
         if let Some(m) = mask {
@@ -172,6 +181,20 @@ impl BertAttention {
     pub fn forward(&self, x: Tensor<3>, mask: Option<Tensor<4>>) -> Tensor<3> {
         let ctx = self.self_.forward(x.clone(), x.clone(), mask);
         self.output.forward(ctx, x)
+    }
+
+    /// The rows `start..start + len` of [`Self::forward`]`(x, mask)`: those rows' queries over the
+    /// keys/values of all of `x` (a row's output depends on the other rows only through them).
+    pub fn forward_rows(
+        &self,
+        x: Tensor<3>,
+        mask: Option<Tensor<4>>,
+        start: usize,
+        len: usize,
+    ) -> Tensor<3> {
+        let rows = x.clone().narrow(1, start, len);
+        let ctx = self.self_.forward(rows.clone(), x, mask);
+        self.output.forward(ctx, rows)
     }
 }
 

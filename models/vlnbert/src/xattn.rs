@@ -50,4 +50,17 @@ impl BertXAttention {
         let o = self.att.attend(x.clone(), ctx, ctx_mask);
         self.output.forward(o, x)
     }
+
+    /// As [`Self::attend`] with the queries of `x` precomputed ([`BertSelfAttention::queries`]);
+    /// `x` is still the residual.
+    pub fn attend_queries(
+        &self,
+        x: Tensor<3>,
+        queries: Tensor<4>,
+        ctx: KeyValue,
+        ctx_mask: Option<Tensor<4>>,
+    ) -> Tensor<3> {
+        let o = self.att.attend_queries(queries, ctx, ctx_mask);
+        self.output.forward(o, x)
+    }
 }

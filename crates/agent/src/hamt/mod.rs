@@ -12,7 +12,9 @@ pub mod tokens;
 
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 use obvln_env::{Episode, Observation};
-use obvln_hamt::{HistoryInput, HistoryStep, LanguageInput, NavCMT, VisualInput};
+use obvln_hamt::{
+    DecisionInput, HistoryInput, HistoryStep, LanguageInput, NavCMT, StepTokens, TextContext,
+};
 use obvln_vlnbert::init;
 
 use crate::AgentError;
@@ -45,7 +47,8 @@ pub struct HamtPolicy<'a> {
 /// The batch's text and the global history token, computed once per rollout.
 #[derive(Debug, Clone)]
 pub struct HamtInstructions {
-    pub txt_embeds: Tensor<3>,
+    /// The language pass's output with the first cross-modal layer's projections of it.
+    pub text: TextContext,
     pub txt_masks: Tensor<2, Bool>,
     /// `[B, D]` the global history token.
     pub global: Tensor<2>,
@@ -132,17 +135,17 @@ impl Policy for HamtPolicy<'_> {
         let b = eps.len();
         let (txt_ids, txt_masks) =
             crate::policy::instruction_batch(eps, self.config.max_instr_len, &self.device);
-        let (txt_embeds, global) = timing::model(&self.device, || {
+        let (text, global) = timing::model(&self.device, || {
             let txt_embeds = self.model.language(LanguageInput {
                 txt_ids,
                 txt_masks: txt_masks.clone(),
             });
             let global = self.model.history(HistoryInput::Global { batch: b });
-            (txt_embeds, global)
+            (self.model.text_context(txt_embeds), global)
         });
         let global = global?;
         Ok(HamtInstructions {
-            txt_embeds,
+            text,
             txt_masks,
             global,
         })
@@ -201,17 +204,19 @@ impl Policy for HamtPolicy<'_> {
             })
             .collect();
         let hist_lens: Vec<usize> = states.iter().map(|s| 1 + s.history.len()).collect();
-        let input = VisualInput {
-            txt_embeds: ins.txt_embeds.clone(),
-            txt_masks: ins.txt_masks.clone(),
-            hist_embeds: Tensor::stack(rows, 0),
-            hist_masks: init::seq_masks(&hist_lens, t_max, device),
-            ob_img_feats: float(img, [b, n, f], device),
-            ob_ang_feats: float(ang, [b, n, 4], device),
-            ob_nav_types: Tensor::<2, Int>::from_data(TensorData::new(nav, [b, n]), device),
-            ob_masks: init::seq_masks(&lens, n, device),
+        let input = DecisionInput {
+            text: ins.text.clone(),
+            step: StepTokens {
+                txt_masks: ins.txt_masks.clone(),
+                hist_embeds: Tensor::stack(rows, 0),
+                hist_masks: init::seq_masks(&hist_lens, t_max, device),
+                ob_img_feats: float(img, [b, n, f], device),
+                ob_ang_feats: float(ang, [b, n, 4], device),
+                ob_nav_types: Tensor::<2, Int>::from_data(TensorData::new(nav, [b, n]), device),
+                ob_masks: init::seq_masks(&lens, n, device),
+            },
         };
-        let out = timing::model(device, || self.model.visual(input))?;
+        let out = timing::model(device, || self.model.decide(input))?;
         Ok(Scores {
             logits: out.act_logits,
             states: Some(out.states),
