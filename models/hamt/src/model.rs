@@ -55,23 +55,10 @@ pub enum HistoryInput {
 pub struct VisualInput {
     /// `[B, Lt, D]` from [`NavCMT::language`].
     pub txt_embeds: Tensor<3>,
-    /// `[B, Lt]`.
-    pub txt_masks: Tensor<2, Bool>,
-    /// `[B, T, D]`: the global token then one token per step.
-    pub hist_embeds: Tensor<3>,
-    /// `[B, T]` true = valid (`position < hist_lens`).
-    pub hist_masks: Tensor<2, Bool>,
-    /// `[B, N, F]` raw features of the observation tokens.
-    pub ob_img_feats: Tensor<3>,
-    /// `[B, N, A]`.
-    pub ob_ang_feats: Tensor<3>,
-    /// `[B, N]` 0 non-navigable view / padding, 1 candidate, 2 stop.
-    pub ob_nav_types: Tensor<2, Int>,
-    /// `[B, N]` true = valid token.
-    pub ob_masks: Tensor<2, Bool>,
+    pub step: StepTokens,
 }
 
-/// The per-step inputs of a visual pass besides the text (the fields of [`VisualInput`]).
+/// The per-step inputs of a visual pass besides the text.
 #[derive(Debug, Clone)]
 pub struct StepTokens {
     /// `[B, Lt]`.
@@ -251,18 +238,10 @@ impl NavCMT {
     /// and history ‖ observations, the action logits (`act_pred_token = ob_txt`) and the critic
     /// state.
     pub fn visual(&self, input: VisualInput) -> Result<VisualOutput, HamtError> {
-        let [_, t, _] = input.hist_embeds.dims();
-        let [_, n, _] = input.ob_img_feats.dims();
-        let step = StepTokens {
-            txt_masks: input.txt_masks,
-            hist_embeds: input.hist_embeds,
-            hist_masks: input.hist_masks,
-            ob_img_feats: input.ob_img_feats,
-            ob_ang_feats: input.ob_ang_feats,
-            ob_nav_types: input.ob_nav_types,
-            ob_masks: input.ob_masks,
-        };
-        let (ext_txt, visn, ext_visn, nav0) = self.step_tokens(input.txt_embeds.dims(), step)?;
+        let [_, t, _] = input.step.hist_embeds.dims();
+        let [_, n, _] = input.step.ob_img_feats.dims();
+        let (ext_txt, visn, ext_visn, nav0) =
+            self.step_tokens(input.txt_embeds.dims(), input.step)?;
         let (txt, visn) = self
             .encoder
             .cross_modal(input.txt_embeds, ext_txt, visn, ext_visn);

@@ -9,7 +9,10 @@ use burn::tensor::{Device, Tensor, TensorData};
 use obvln_vlnbert::init;
 use obvln_vlnbert::parity::{HostTensor, Inputs, NamedOutputs, host, read_safetensors};
 
-use crate::{HamtConfig, HamtError, HistoryInput, HistoryStep, LanguageInput, NavCMT, VisualInput};
+use crate::{
+    HamtConfig, HamtError, HistoryInput, HistoryStep, LanguageInput, NavCMT, StepTokens,
+    VisualInput,
+};
 
 /// Names of the seven outputs.
 pub const OUTPUT_NAMES: [&str; 7] = [
@@ -104,13 +107,15 @@ pub fn run_chain(
     }
     let out = model.visual(VisualInput {
         txt_embeds: txt_embeds.clone(),
-        txt_masks,
-        hist_embeds: hist_embeds.clone(),
-        hist_masks: init::seq_masks(&hist_lens, s + 1, device),
-        ob_img_feats: inp.float("ob_img_feats", device)?,
-        ob_ang_feats: inp.float("ob_ang_feats", device)?,
-        ob_nav_types: inp.int2("ob_nav_types", device)?,
-        ob_masks: inp.bool2("ob_masks", device)?,
+        step: StepTokens {
+            txt_masks,
+            hist_embeds: hist_embeds.clone(),
+            hist_masks: init::seq_masks(&hist_lens, s + 1, device),
+            ob_img_feats: inp.float("ob_img_feats", device)?,
+            ob_ang_feats: inp.float("ob_ang_feats", device)?,
+            ob_nav_types: inp.int2("ob_nav_types", device)?,
+            ob_masks: inp.bool2("ob_masks", device)?,
+        },
     })?;
     let mut m = BTreeMap::new();
     m.insert("txt_embeds".to_string(), host(txt_embeds));

@@ -83,13 +83,7 @@ fn two_steps(model: &NavCMT, s: &Step, decide: bool, device: &Device) -> Run {
             let out = model
                 .visual(VisualInput {
                     txt_embeds: txt.clone(),
-                    txt_masks: step.txt_masks,
-                    hist_embeds: step.hist_embeds,
-                    hist_masks: step.hist_masks,
-                    ob_img_feats: step.ob_img_feats,
-                    ob_ang_feats: step.ob_ang_feats,
-                    ob_nav_types: step.ob_nav_types,
-                    ob_masks: step.ob_masks,
+                    step,
                 })
                 .unwrap();
             (out.act_logits, out.states)

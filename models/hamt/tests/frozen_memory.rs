@@ -10,7 +10,9 @@ mod common;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Tensor};
 use common::{bool2, int2, rand2, rand3};
-use obvln_hamt::{HamtConfig, HistoryInput, HistoryStep, LanguageInput, NavCMT, VisualInput};
+use obvln_hamt::{
+    HamtConfig, HistoryInput, HistoryStep, LanguageInput, NavCMT, StepTokens, VisualInput,
+};
 use obvln_vlnbert::init;
 
 /// Resident set size of this process, in bytes (`VmRSS` of /proc/self/status).
@@ -57,13 +59,15 @@ fn iteration(model: &NavCMT, c: &HamtConfig, device: &Device) {
     let out = model
         .visual(VisualInput {
             txt_embeds,
-            txt_masks,
-            hist_embeds: Tensor::stack(hist, 1),
-            hist_masks: init::seq_masks(&[4; B], 4, device),
-            ob_img_feats: rand3([B, N_OB, f], device),
-            ob_ang_feats: rand3([B, N_OB, a], device),
-            ob_nav_types: int2(nav, [B, N_OB], device),
-            ob_masks: bool2(vec![true; B * N_OB], [B, N_OB], device),
+            step: StepTokens {
+                txt_masks,
+                hist_embeds: Tensor::stack(hist, 1),
+                hist_masks: init::seq_masks(&[4; B], 4, device),
+                ob_img_feats: rand3([B, N_OB, f], device),
+                ob_ang_feats: rand3([B, N_OB, a], device),
+                ob_nav_types: int2(nav, [B, N_OB], device),
+                ob_masks: bool2(vec![true; B * N_OB], [B, N_OB], device),
+            },
         })
         .unwrap();
     let loss = log_softmax(out.act_logits, 1).narrow(1, 0, 1).sum().neg();

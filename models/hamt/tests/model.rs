@@ -7,7 +7,7 @@ use burn::module::{ModuleVisitor, Param};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::{Device, Tensor};
 use common::{run_step, serial, step_inputs};
-use obvln_hamt::{HamtConfig, HamtError, HistoryInput, HistoryStep, VisualInput};
+use obvln_hamt::{HamtConfig, HamtError, HistoryInput, HistoryStep, StepTokens, VisualInput};
 use obvln_vlnbert::{init, test_devices};
 
 fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
@@ -177,14 +177,16 @@ fn mismatched_visual_inputs_are_shape_errors() {
     let hist = model.history(HistoryInput::Global { batch: 2 }).unwrap();
     let input = VisualInput {
         txt_embeds,
-        txt_masks: s.language.txt_masks.clone(),
-        hist_embeds: Tensor::stack(vec![hist], 1),
-        // two positions for a one-token history
-        hist_masks: init::seq_masks(&[1, 1], 2, &device),
-        ob_img_feats: s.ob_img.clone(),
-        ob_ang_feats: s.ob_ang.clone(),
-        ob_nav_types: s.ob_nav.clone(),
-        ob_masks: s.ob_masks.clone(),
+        step: StepTokens {
+            txt_masks: s.language.txt_masks.clone(),
+            hist_embeds: Tensor::stack(vec![hist], 1),
+            // two positions for a one-token history
+            hist_masks: init::seq_masks(&[1, 1], 2, &device),
+            ob_img_feats: s.ob_img.clone(),
+            ob_ang_feats: s.ob_ang.clone(),
+            ob_nav_types: s.ob_nav.clone(),
+            ob_masks: s.ob_masks.clone(),
+        },
     };
     let e = model.visual(input).unwrap_err();
     match e {

@@ -2,7 +2,9 @@
 #![allow(dead_code)]
 
 use burn::tensor::{Bool, Device, Distribution, Int, Tensor, TensorData};
-use obvln_hamt::{HamtConfig, HistoryInput, HistoryStep, LanguageInput, NavCMT, VisualInput};
+use obvln_hamt::{
+    HamtConfig, HistoryInput, HistoryStep, LanguageInput, NavCMT, StepTokens, VisualInput,
+};
 use obvln_vlnbert::init;
 
 /// burn's device RNG is process-global: tests that draw from it (or seed it) run one at a time.
@@ -93,13 +95,15 @@ pub fn run_step(model: &NavCMT, s: &Step, device: &Device) -> obvln_hamt::Visual
     model
         .visual(VisualInput {
             txt_embeds,
-            txt_masks: s.language.txt_masks.clone(),
-            hist_embeds: Tensor::stack(hist, 1),
-            hist_masks: init::seq_masks(&s.hist_lens, t, device),
-            ob_img_feats: s.ob_img.clone(),
-            ob_ang_feats: s.ob_ang.clone(),
-            ob_nav_types: s.ob_nav.clone(),
-            ob_masks: s.ob_masks.clone(),
+            step: StepTokens {
+                txt_masks: s.language.txt_masks.clone(),
+                hist_embeds: Tensor::stack(hist, 1),
+                hist_masks: init::seq_masks(&s.hist_lens, t, device),
+                ob_img_feats: s.ob_img.clone(),
+                ob_ang_feats: s.ob_ang.clone(),
+                ob_nav_types: s.ob_nav.clone(),
+                ob_masks: s.ob_masks.clone(),
+            },
         })
         .unwrap()
 }
